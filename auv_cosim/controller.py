@@ -1,0 +1,147 @@
+"""The controller: LQ wing law beta = K x_hat (Eq. 20) with saturation, and the speed loop.
+
+:class:`Controller` is what ``controller.fmu`` and the in-process reference
+run both step.  Two modes:
+
+* state feedback: beta = sat(K x_hat) from an external estimator's x_hat;
+* output feedback: an internal :class:`~auv_cosim.estimation.StateEstimator`
+  (same code as ``estimator.fmu``) driven by the measured altitude deviation
+  and the applied beta, so the one unit closes the loop on its own.
+
+The speed loop holds u near u0 (MODEL-NOTES: the paper gives no nu law):
+nu = nu0 + k_p (u0 - u) + k_i int (u0 - u) dt, nu0 the surge trim of
+:func:`~auv_cosim.vehicle.trim_propeller_rate`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .estimation import StateEstimator
+from .lqg import DesignParams, lqg_ltr_design
+from .vehicle import VehicleParams, saturate, trim_propeller_rate
+
+CONTROLLER_KINDS = ("lqg_ltr", "fw_lqg")
+
+
+def _s(default, unit, description):
+    return field(default=default, metadata={"unit": unit, "description": description})
+
+
+@dataclass(frozen=True)
+class SpeedLoopParams:
+    """Proportional-integral surge-speed loop on the propeller rate."""
+
+    k_p: float = _s(2.0, "rev/m", "proportional gain of the speed loop (rev/s per m/s)")
+    k_i: float = _s(0.5, "rev/m.s", "integral gain of the speed loop (rev/s per m)")
+    nu_max: float = _s(20.0, "rev/s", "propeller rate limit |nu| <= nu_max")
+
+    def validate(self) -> None:
+        for name in ("k_p", "k_i"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"speed-loop parameter {name}={value!r} must be >= 0")
+        if not (math.isfinite(self.nu_max) and self.nu_max > 0.0):
+            raise ValueError(f"speed-loop parameter nu_max={self.nu_max!r} must be > 0")
+
+
+class SpeedLoop:
+    """Discrete PI speed loop; hidden state: the error integral."""
+
+    def __init__(self, vehicle: VehicleParams, u0: float, params: SpeedLoopParams):
+        params.validate()
+        self.params = params
+        self.u0 = u0
+        self.nu_trim = trim_propeller_rate(vehicle, u0)
+        self.integral = 0.0
+        self.nu = self.nu_trim
+
+    def step(self, h: float, u: float) -> float:
+        """Propeller rate (rev/s) after a step ``h`` with measured surge speed ``u`` (m/s)."""
+        error = self.u0 - u
+        self.integral += error * h
+        p = self.params
+        self.nu = saturate(self.nu_trim + p.k_p * error + p.k_i * self.integral, p.nu_max)
+        return self.nu
+
+
+class Controller:
+    """Wing law and speed loop, stepped at the communication step."""
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        design: DesignParams,
+        beta_max: float = math.radians(90.0),
+        output_feedback: bool = False,
+        estimator_mode: str = "linear",
+        kind: str = "lqg_ltr",
+        speed_loop: SpeedLoopParams | None = None,
+        weights=None,
+    ):
+        if kind not in CONTROLLER_KINDS:
+            raise ValueError(f"controller kind {kind!r} is not one of {', '.join(CONTROLLER_KINDS)}")
+        if not (math.isfinite(beta_max) and beta_max > 0.0):
+            raise ValueError(f"beta_max={beta_max!r} must be > 0 rad")
+        self.kind = kind
+        self.beta_max = beta_max
+        self.output_feedback = output_feedback or kind == "fw_lqg"
+        self.design = lqg_ltr_design(vehicle, design)
+        model_vehicle = vehicle.with_scaled_hydrodynamics(design.hydro_scale)
+        self.estimator = None
+        self.fw = None
+        if kind == "fw_lqg":
+            from .fwlqg import FwLqgController, fw_lqg_design
+
+            self.fw = FwLqgController(fw_lqg_design(vehicle, design, weights))
+        elif self.output_feedback:
+            self.estimator = StateEstimator(
+                model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode
+            )
+        self.K = self.design.K.ravel().copy()
+        self.speed = SpeedLoop(vehicle, design.u0, speed_loop or SpeedLoopParams())
+        self.beta = 0.0
+        self.beta_unsaturated = 0.0
+
+    @property
+    def nu(self) -> float:
+        return self.speed.nu
+
+    def wing_angle(self, x_hat: np.ndarray) -> float:
+        """beta = sat(K x_hat, beta_max) (Eq. 20) for a state estimate x_hat."""
+        self.beta_unsaturated = float(self.K @ x_hat)
+        self.beta = saturate(self.beta_unsaturated, self.beta_max)
+        return self.beta
+
+    def step(self, h: float, u: float, x_hat: np.ndarray | None = None, y: float | None = None) -> tuple[float, float]:
+        """One controller step; returns (beta [rad], nu [rev/s]).
+
+        In state-feedback mode pass ``x_hat``; in output-feedback mode pass the
+        measured altitude deviation ``y`` (m); the internal estimator is fed the
+        beta applied over the step just ended.
+        """
+        if self.fw is not None:
+            self.beta_unsaturated = self.fw.step(h, y)
+            self.beta = saturate(self.beta_unsaturated, self.beta_max)
+        else:
+            if self.estimator is not None:
+                x_hat = self.estimator.step(h, self.beta, y)
+            self.wing_angle(x_hat)
+        self.speed.step(h, u)
+        return self.beta, self.speed.nu
+
+    def get_state(self) -> tuple:
+        """Copy of the whole hidden state."""
+        est = None if self.estimator is None else self.estimator.get_state()
+        fw = None if self.fw is None else self.fw.get_state()
+        return (self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw)
+
+    def set_state(self, state: tuple) -> None:
+        self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw = state
+        if est is not None:
+            self.estimator.set_state(est)
+        if fw is not None:
+            self.fw.set_state(fw)

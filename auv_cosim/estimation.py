@@ -1,0 +1,218 @@
+"""State estimators in discrete time for a communication step h (paper Eqs. 19, 23-28).
+
+All three run the same predict/update cycle at each step of length h, with the
+wing angle beta held over the step and the measurement y taken at the end of
+the step (the newest sample, so the loop gains no extra delay):
+
+* ``linear``: Kalman filter on the linear model (15)-(16).  The prediction is
+  the exact zero-order-hold discretisation (Phi = e^{A h}); the gain L is the
+  steady-state gain of the sampled version of the continuous design: process
+  noise Q_d = int_0^h e^{A s} Q_o e^{A^T s} ds (Van Loan), measurement noise
+  R_d = R_o / h.  As h -> 0 this filter tends to the continuous filter with
+  gain M of Eq. (24).
+* ``paper_ekf``: the paper's EKF, Eqs. (26)-(28): the wing input term is the
+  nonlinear U_cw (rows 2-3, through (M_I^p)^{-1}) and k evolves by Eq. (11);
+  the prediction integrates these with RK4; the gain is the fixed L above.
+* ``full_ekf``: continuous-discrete EKF: the covariance is propagated with the
+  Jacobian of the same nonlinear model at each step and the gain recomputed.
+
+The LQ gain K is the same for all three (Section 6.2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .linear_model import LinearModel, heave_pitch_inertia
+from .vehicle import VehicleParams, wing_force
+
+ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
+
+
+def van_loan_discretisation(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phi = e^{A h} and Q_d = int_0^h e^{A s} Q e^{A^T s} ds by Van Loan's method."""
+    n = A.shape[0]
+    big = np.zeros((2 * n, 2 * n))
+    big[:n, :n] = -A
+    big[:n, n:] = Q
+    big[n:, n:] = A.T
+    e = scipy.linalg.expm(big * h)
+    phi = e[n:, n:].T
+    q_d = phi @ e[:n, n:]
+    return phi, 0.5 * (q_d + q_d.T)
+
+
+def zoh_input_matrix(A: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:
+    """Gamma = int_0^h e^{A s} ds B, the zero-order-hold input matrix."""
+    n, m = B.shape
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = A
+    big[:n, n:] = B
+    return scipy.linalg.expm(big * h)[:n, n:]
+
+
+@dataclass(frozen=True)
+class SampledFilter:
+    """Sampled-data Kalman filter of a continuous design at step h."""
+
+    h: float
+    Phi: np.ndarray  #: e^{A h}
+    Gamma: np.ndarray  #: ZOH input matrix for beta
+    Q_d: np.ndarray  #: discrete process-noise covariance
+    R_d: float  #: discrete measurement-noise variance R_o / h
+    L: np.ndarray  #: steady-state gain (current-estimator form), 5-vector
+    P_prior: np.ndarray  #: steady-state prediction covariance
+
+
+def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) -> SampledFilter:
+    """Discrete-time equivalent of the continuous filter design (Q_o, R_o) at step ``h`` (s)."""
+    if not (math.isfinite(h) and h > 0.0):
+        raise ValueError(f"communication step h={h!r} must be > 0 s")
+    phi, q_d = van_loan_discretisation(model.A, Q_o, h)
+    gamma = zoh_input_matrix(model.A, model.B, h)
+    r_d = R_o / h
+    C = model.C
+    p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
+    s = float((C @ p_prior @ C.T)[0, 0]) + r_d
+    L = (p_prior @ C.T).ravel() / s
+    return SampledFilter(h=h, Phi=phi, Gamma=gamma.ravel(), Q_d=q_d, R_d=r_d, L=L, P_prior=p_prior)
+
+
+class NonlinearEstimatorModel:
+    """Right-hand side of the EKF model, Eqs. (26)-(27), and its Jacobian.
+
+    x = (w, q, theta, k, x_f); u0 is the nominal surge speed of Eq. (27).
+    """
+
+    def __init__(self, vehicle: VehicleParams, model: LinearModel):
+        self.vehicle = vehicle
+        self.u0 = model.u0
+        self.a = model.A[:2, :2].copy()
+        self.minv = np.linalg.inv(heave_pitch_inertia(vehicle))
+        self.c_f = float(model.A[2, 4])
+        self.a_f = float(model.A[4, 4])
+
+    def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
+        w, q, th, _k, xf = x
+        _xw, zw, mw = wing_force(self.vehicle, self.u0, w, beta)
+        a, mi = self.a, self.minv
+        return np.array(
+            [
+                a[0, 0] * w + a[0, 1] * q + mi[0, 0] * zw + mi[0, 1] * mw,
+                a[1, 0] * w + a[1, 1] * q + mi[1, 0] * zw + mi[1, 1] * mw,
+                q + self.c_f * xf,
+                self.u0 * math.sin(th) - w * math.cos(th),
+                self.a_f * xf,
+            ]
+        )
+
+    def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int) -> np.ndarray:
+        """RK4 over ``h`` in ``substeps`` equal steps, beta held."""
+        dt = h / substeps
+        f = self.derivatives
+        for _ in range(substeps):
+            k1 = f(x, beta)
+            k2 = f(x + 0.5 * dt * k1, beta)
+            k3 = f(x + 0.5 * dt * k2, beta)
+            k4 = f(x + dt * k3, beta)
+            x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+    def jacobian(self, x: np.ndarray, beta: float) -> np.ndarray:
+        """df/dx at x: analytic except the wing term in w (central difference)."""
+        w, _q, th, _k, _xf = x
+        jac = np.zeros((5, 5))
+        jac[:2, :2] = self.a
+        dw = 1e-6 * max(1.0, abs(w))
+        _, zp, mp = wing_force(self.vehicle, self.u0, w + dw, beta)
+        _, zm, mm = wing_force(self.vehicle, self.u0, w - dw, beta)
+        dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
+        jac[0, 0] += self.minv[0, 0] * dz + self.minv[0, 1] * dm
+        jac[1, 0] += self.minv[1, 0] * dz + self.minv[1, 1] * dm
+        jac[2, 1] = 1.0
+        jac[2, 4] = self.c_f
+        jac[3, 0] = -math.cos(th)
+        jac[3, 2] = self.u0 * math.cos(th) + w * math.sin(th)
+        jac[4, 4] = self.a_f
+        return jac
+
+
+class StateEstimator:
+    """Discrete-time estimator of x = (w, q, theta, k, x_f) in one of :data:`ESTIMATOR_MODES`.
+
+    The whole hidden state is ``(x_hat, P)``, see :meth:`get_state`.
+    """
+
+    #: RK4 substeps per communication step for the EKF prediction.
+    SUBSTEPS = 2
+
+    def __init__(self, vehicle: VehicleParams, model: LinearModel, Q_o: np.ndarray, R_o: float, mode: str = "linear"):
+        if mode not in ESTIMATOR_MODES:
+            raise ValueError(f"estimator mode {mode!r} is not one of {', '.join(ESTIMATOR_MODES)}")
+        self.mode = mode
+        self.model = model
+        self.Q_o = Q_o
+        self.R_o = R_o
+        self.nonlinear = NonlinearEstimatorModel(vehicle, model)
+        self._filters: dict[float, SampledFilter] = {}
+        self.x_hat = np.zeros(5)
+        self.P: np.ndarray | None = None
+        self.innovation = 0.0
+
+    def filter_for(self, h: float) -> SampledFilter:
+        """The sampled filter for step ``h``, computed once per distinct step."""
+        key = round(h, 12)
+        filt = self._filters.get(key)
+        if filt is None:
+            filt = self._filters[key] = sampled_filter(self.model, self.Q_o, self.R_o, h)
+        return filt
+
+    def step(self, h: float, beta: float, y: float) -> np.ndarray:
+        """Advance one step: predict over ``h`` with ``beta`` held, update with ``y`` at the end."""
+        filt = self.filter_for(h)
+        if self.mode == "linear":
+            prior = filt.Phi @ self.x_hat + filt.Gamma * beta
+            gain = filt.L
+        else:
+            prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
+            gain = filt.L
+            if self.mode == "full_ekf":
+                gain = self._full_ekf_covariance(filt, beta, h)
+        self.innovation = y - prior[3]
+        self.x_hat = prior + gain * self.innovation
+        return self.x_hat
+
+    def _full_ekf_covariance(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:
+        if self.P is None:
+            self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
+        F = self.nonlinear.jacobian(self.x_hat, beta)
+        Fh = F * h
+        phi = np.eye(5) + Fh @ (np.eye(5) + Fh @ (np.eye(5) / 2.0 + Fh / 6.0))
+        p_prior = phi @ self.P @ phi.T + filt.Q_d
+        s = p_prior[3, 3] + filt.R_d
+        gain = p_prior[:, 3] / s
+        # Joseph form keeps P symmetric positive definite.
+        ikc = np.eye(5)
+        ikc[:, 3] -= gain
+        p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * filt.R_d
+        self.P = 0.5 * (p_post + p_post.T)
+        return gain
+
+    @property
+    def f_hat(self) -> float:
+        """Estimated disturbance f_hat = C_f x_f_hat (rad/s)."""
+        return self.nonlinear.c_f * float(self.x_hat[4])
+
+    def get_state(self) -> tuple:
+        """Copy of the whole hidden state (for fmi2GetFMUstate)."""
+        return (self.x_hat.copy(), None if self.P is None else self.P.copy(), self.innovation)
+
+    def set_state(self, state: tuple) -> None:
+        x_hat, P, innovation = state
+        self.x_hat = x_hat.copy()
+        self.P = None if P is None else P.copy()
+        self.innovation = innovation

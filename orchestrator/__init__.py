@@ -1,0 +1,1 @@
+"""The co-simulation master, SSP handling and the ``auv-cosim`` command-line tool."""
