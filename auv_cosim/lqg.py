@@ -66,6 +66,122 @@ def controller_model(vehicle: VehicleParams, params: DesignParams) -> LinearMode
     return linear_model(vehicle.with_scaled_hydrodynamics(params.hydro_scale), params.u0, params.disturbance)
 
 
+@dataclass(frozen=True)
+class LoopMargins:
+    """Stability margins of a loop broken at the plant input (the wing angle beta).
+
+    With the paper's sign convention (beta = C(s) y, positive feedback), the
+    loop transfer function in the usual negative-feedback convention is
+    L(s) = -C(s) P(s): the closed loop is stable iff 1 + L(s) has no zeros in
+    the closed right half-plane.  Gain margins are factors on |L| (1 = none),
+    phase margins in degrees, frequencies in rad/s.
+    """
+
+    gain_margin: float  #: smallest factor > 1 on the loop gain that destabilises (inf if none)
+    gain_margin_lower: float  #: largest factor < 1 on the loop gain that destabilises (0 if none)
+    phase_margin_deg: float  #: smallest |phase change| at a gain crossover that destabilises
+    gain_crossover_rad_s: float  #: frequency of the phase margin, |L| = 1 (nan if none)
+    phase_crossover_rad_s: float  #: frequency of ``gain_margin``, arg L = -180 deg (nan if none)
+    phase_crossover_lower_rad_s: float  #: frequency of ``gain_margin_lower`` (nan if none)
+    disk_margin: float  #: balanced (skew 0) disk margin alpha = 1 / max |S - 1/2|
+    disk_gain_margin: float  #: (2 + alpha) / (2 - alpha), a factor
+    disk_phase_margin_deg: float  #: 2 atan(alpha / 2) in degrees
+    modulus_margin: float  #: min |1 + L(j w)| = 1 / ||S||_inf
+    closed_loop_stable: bool  #: all closed-loop poles in Re < 0
+
+    def as_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+#: Default frequency grid (rad/s) for disk margins and sensitivity peaks.
+DEFAULT_OMEGA = np.logspace(-5.0, 4.0, 4000)
+
+
+@dataclass(frozen=True)
+class LqgDesign:
+    """Result of :func:`lqg_ltr_design`."""
+
+    model: LinearModel
+    params: DesignParams
+    K: np.ndarray  #: state-feedback gain, beta = K x_hat (1 x 5)
+    M: np.ndarray  #: observer gain (5 x 1)
+    P: np.ndarray  #: control Riccati solution (Eq. 21)
+    S: np.ndarray  #: filter Riccati solution (Eq. 23)
+    Q_o: np.ndarray  #: process-noise intensity used for the filter
+    R_o: float  #: measurement-noise intensity used for the filter
+
+    def controller(self):
+        """The controller from y (m) to beta (rad), Eqs. (19)-(20), as a ``control.StateSpace``."""
+        return observer_controller(self.model.A, self.model.B, self.model.C, self.K, self.M)
+
+    def plant(self):
+        """The design model from beta to y, Eqs. (15)-(16), as a ``control.StateSpace``."""
+        return self.model.as_statespace()
+
+    def separation_poles(self) -> np.ndarray:
+        """Closed-loop poles by separation: eig(A + B K) then eig(A - M C) (1/s)."""
+        A, B, C = self.model.A, self.model.B, self.model.C
+        return np.concatenate([np.linalg.eigvals(A + B @ self.K), np.linalg.eigvals(A - self.M @ C)])
+
+    def closed_loop_poles(self, plant=None) -> np.ndarray:
+        """Poles of the loop closed around ``plant`` (default: the design model), sorted."""
+        return closed_loop_poles(self.plant() if plant is None else plant, self.controller())
+
+    def margins(self, plant=None, omega: np.ndarray | None = None) -> LoopMargins:
+        """Margins at the plant input, see :class:`LoopMargins` (default plant: the design model)."""
+        return loop_margins(self.plant() if plant is None else plant, self.controller(), omega)
+
+
+def controller_model(vehicle: VehicleParams, params: DesignParams) -> LinearModel:
+    """The linear model the controller is designed on (hydrodynamics scaled by ``hydro_scale``)."""
+    params.validate()
+    return linear_model(vehicle.with_scaled_hydrodynamics(params.hydro_scale), params.u0, params.disturbance)
+
+
+def lqg_ltr_gains(
+    A: np.ndarray, B: np.ndarray, G: np.ndarray, C: np.ndarray, R_c: float, R_o: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """LQG/LTR gains for x' = A x + B u + G xi, y = C x (Section 5.1, Eqs. 21-24).
+
+    Weights: Q_c = C^T C, R_c (scalar); Q_o = B B^T + G G^T (input-noise LTR), R_o (scalar).
+
+    Returns
+    -------
+    (K, M, P, S, Q_o)
+        K = -R_c^{-1} B^T P (1 x n, u = K x_hat), M = S C^T R_o^{-1} (n x 1) and
+        the stabilising solutions P, S of the AREs (21) and (23).
+
+    Raises
+    ------
+    ValueError
+        If R_c or R_o is not a finite number > 0, (A, B) is not stabilisable,
+        (A, C) is not detectable, or a Riccati solution does not stabilise.
+    """
+    import control
+
+    for name, value in (("R_c", R_c), ("R_o", R_o)):
+        if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0.0):
+            raise ValueError(f"design parameter {name}={value!r} must be a finite number > 0")
+    A, B, G, C = (np.asarray(m, dtype=float) for m in (A, B, G, C))
+    _check_stabilisable(A, B)
+    _check_detectable(A, C)
+    Q_c = C.T @ C
+    Q_o = B @ B.T + G @ G.T
+    try:
+        K_lqr, P, _ = control.lqr(A, B, Q_c, np.array([[float(R_c)]]))
+        M, S, _ = control.lqe(A, np.eye(A.shape[0]), C, Q_o, np.array([[float(R_o)]]))
+    except Exception as exc:  # python-control raises several types
+        raise ValueError(f"design refused: Riccati equation (21)/(23) has no stabilising solution ({exc})") from None
+    # python-control returns u = -K x; the paper writes beta = K x with K = -R^-1 B'P.
+    K = -np.asarray(K_lqr, dtype=float)
+    M = np.asarray(M, dtype=float)
+    for what, closed in (("A + B K (Eq. 22)", A + B @ K), ("A - M C (Eq. 24)", A - M @ C)):
+        worst = float(np.max(np.linalg.eigvals(closed).real))
+        if not worst < 0.0:
+            raise ValueError(f"design refused: {what} is not stable (largest real part {worst:.4g} 1/s)")
+    return K, M, np.asarray(P, dtype=float), np.asarray(S, dtype=float), Q_o
+
+
 def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | None = None) -> LqgDesign:
     """LQG/LTR controller of Section 5.1 for the linearised AUV.
 
@@ -84,37 +200,116 @@ def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | 
     ValueError
         If a weight is not positive or the model is not stabilisable/detectable.
     """
-    import control
-
     vehicle = vehicle or VehicleParams()
     params = params or DesignParams()
     model = controller_model(vehicle, params)
-    A, B, G, C = model.A, model.B, model.G, model.C
-    _check_stabilisable(A, B, "(A, B)")
-    _check_stabilisable(A.T, C.T, "(A, C) detectable")
-    Q_c = C.T @ C
-    R_c = np.array([[params.R_c]])
-    try:
-        K_lqr, P, _ = control.lqr(A, B, Q_c, R_c)
-    except Exception as exc:  # python-control raises several types
-        raise ValueError(f"LQ design failed: {exc}") from None
-    Q_o = B @ B.T + G @ G.T
-    try:
-        M, S, _ = control.lqe(A, np.eye(5), C, Q_o, np.array([[params.R_o]]))
-    except Exception as exc:
-        raise ValueError(f"Kalman filter design failed: {exc}") from None
-    # python-control returns u = -K x; the paper writes beta = K x with K = -R^-1 B'P.
-    K = -np.asarray(K_lqr)
-    return LqgDesign(
-        model=model, params=params, K=K, M=np.asarray(M), P=np.asarray(P), S=np.asarray(S), Q_o=Q_o, R_o=params.R_o
+    K, M, P, S, Q_o = lqg_ltr_gains(model.A, model.B, model.G, model.C, params.R_c, params.R_o)
+    return LqgDesign(model=model, params=params, K=K, M=M, P=P, S=S, Q_o=Q_o, R_o=params.R_o)
+
+
+def observer_controller(A: np.ndarray, B: np.ndarray, C: np.ndarray, K: np.ndarray, M: np.ndarray):
+    """Observer-based controller from y to u, Eqs. (19)-(20), as a ``control.StateSpace``.
+
+    x_hat' = (A + B K - M C) x_hat + M y,  u = K x_hat  (no direct term).
+    """
+    import control
+
+    return control.ss(A + B @ K - M @ C, M, K, np.zeros((K.shape[0], M.shape[1])))
+
+
+def closed_loop_matrix(plant, controller) -> np.ndarray:
+    """State matrix of plant (A, B, C, 0) and controller (A_c, B_c, C_c, D_c) with u = controller(y).
+
+    Positive feedback as in the paper (beta = K x_hat): state (x, x_c),
+    [[A + B D_c C, B C_c], [B_c C, A_c]].  The plant must have no direct term.
+    """
+    A, B, C = plant.A, plant.B, plant.C
+    if np.any(np.asarray(plant.D) != 0.0):
+        raise ValueError("closed_loop_matrix: the plant must be strictly proper (D = 0)")
+    Ac, Bc, Cc, Dc = controller.A, controller.B, controller.C, controller.D
+    return np.block([[A + B @ Dc @ C, B @ Cc], [Bc @ C, Ac]])
+
+
+def closed_loop_poles(plant, controller) -> np.ndarray:
+    """Eigenvalues (1/s) of :func:`closed_loop_matrix`, sorted by real then imaginary part."""
+    poles = np.linalg.eigvals(closed_loop_matrix(plant, controller))
+    return poles[np.lexsort((poles.imag, poles.real))]
+
+
+def loop_transfer(plant, controller):
+    """L(s) = -C(s) P(s): the loop broken at the plant input, negative-feedback convention."""
+    return -(controller * plant)
+
+
+def loop_margins(plant, controller, omega: np.ndarray | None = None) -> LoopMargins:
+    """Gain, phase and disk margins at the plant input, see :class:`LoopMargins`.
+
+    Classical margins from ``control.stability_margins`` (all crossings;
+    crossings at w = 0 of integrators, where |L| is infinite, are ignored);
+    the balanced disk margin from ``control.disk_margins`` on the grid
+    ``omega`` (rad/s, default :data:`DEFAULT_OMEGA`).
+    """
+    import control
+
+    omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
+    L = loop_transfer(plant, controller)
+    gm, pm, _sm, w_pc, w_gc, _w_sm = (np.atleast_1d(np.asarray(v, dtype=float)) for v in control.stability_margins(L, returnall=True))
+    valid = np.isfinite(gm) & (gm > 0.0) & (w_pc > 0.0)
+    gm, w_pc = gm[valid], w_pc[valid]
+    upper, lower = gm > 1.0, gm < 1.0
+    i_up = np.argmin(np.where(upper, gm, np.inf)) if upper.any() else None
+    i_lo = np.argmax(np.where(lower, gm, -np.inf)) if lower.any() else None
+    valid_pm = np.isfinite(pm)
+    pm, w_gc = pm[valid_pm], w_gc[valid_pm]
+    i_pm = int(np.argmin(np.abs(pm))) if pm.size else None
+
+    response = L(1j * omega)
+    one_plus_l = 1.0 + np.asarray(response).reshape(-1)
+    modulus = float(np.min(np.abs(one_plus_l)))
+    if hasattr(control, "disk_margins"):
+        alpha = float(control.disk_margins(L, omega, skew=0.0)[0])
+    else:
+        alpha = float(1.0 / np.max(np.abs(1.0 / one_plus_l - 0.5)))
+    disk_gain = (2.0 + alpha) / (2.0 - alpha) if alpha < 2.0 else math.inf
+    stable = bool(np.all(closed_loop_poles(plant, controller).real < 0.0))
+    return LoopMargins(
+        gain_margin=float(gm[i_up]) if i_up is not None else math.inf,
+        gain_margin_lower=float(gm[i_lo]) if i_lo is not None else 0.0,
+        phase_margin_deg=float(abs(pm[i_pm])) if i_pm is not None else math.inf,
+        gain_crossover_rad_s=float(w_gc[i_pm]) if i_pm is not None else math.nan,
+        phase_crossover_rad_s=float(w_pc[i_up]) if i_up is not None else math.nan,
+        phase_crossover_lower_rad_s=float(w_pc[i_lo]) if i_lo is not None else math.nan,
+        disk_margin=alpha,
+        disk_gain_margin=disk_gain,
+        disk_phase_margin_deg=math.degrees(2.0 * math.atan(alpha / 2.0)),
+        modulus_margin=modulus,
+        closed_loop_stable=stable,
     )
 
 
-def _check_stabilisable(A: np.ndarray, B: np.ndarray, what: str) -> None:
-    """PBH test: every eigenvalue with Re >= 0 must be controllable through B."""
+def _pbh_defect(A: np.ndarray, B: np.ndarray, lam: complex) -> bool:
+    """True if [A - lam I, B] loses rank (PBH test), relative to the size of A and B."""
     n = A.shape[0]
+    sv = np.linalg.svd(np.hstack([A - lam * np.eye(n), B]), compute_uv=False)
+    scale = max(1.0, np.linalg.norm(A, 2), np.linalg.norm(B, 2))
+    return sv[-1] <= 1e-9 * scale
+
+
+def _check_stabilisable(A: np.ndarray, B: np.ndarray) -> None:
+    """Every eigenvalue of A with Re >= 0 must be controllable from the input B."""
     for lam in np.linalg.eigvals(A):
-        if lam.real >= -1e-9:
-            rank = np.linalg.matrix_rank(np.hstack([A - lam * np.eye(n), B]), tol=1e-9)
-            if rank < n:
-                raise ValueError(f"design refused: {what} is not stabilisable at eigenvalue {lam:.4g}")
+        if lam.real >= -1e-9 and _pbh_defect(A, B, lam):
+            raise ValueError(
+                f"design refused: (A, B) is not stabilisable: the mode at eigenvalue {lam:.4g} 1/s "
+                "cannot be moved by the wing angle beta"
+            )
+
+
+def _check_detectable(A: np.ndarray, C: np.ndarray) -> None:
+    """Every eigenvalue of A with Re >= 0 must be observable from the output C."""
+    for lam in np.linalg.eigvals(A):
+        if lam.real >= -1e-9 and _pbh_defect(A.T, C.T, np.conj(lam)):
+            raise ValueError(
+                f"design refused: (A, C) is not detectable: the mode at eigenvalue {lam:.4g} 1/s "
+                "is not seen by the measured output y"
+            )
