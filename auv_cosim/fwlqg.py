@@ -1,12 +1,38 @@
-"""Frequency-weighted LQG (paper Section 5.3, Appendix B, Eqs. 34-38).
+"""Frequency-weighted LQG (paper Section 5.3, Appendix B, Eqs. 29-38).
 
-(Design functions to be completed: ``fw_lqg_design``, ``FwLqgController``.)
+Criterion (31): J_FW = E[(F1 y)^2 + lambda (F2 beta)^2] with F1 low-pass and F2
+high-pass, both stable and stably invertible.  By Eq. (34) the optimal
+controller is C_FW = F3 C_bar with F3 = F2^{-1} F1 and C_bar the LQG controller
+of the weighted problem: plant P_bar = P F3, disturbance F1 H, criterion (29).
+
+Reading used here (docs/design.md): the disturbance xi of Eq. (15) enters the
+5-state model through theta (x_f), not at the output as Eq. (36) prints it;
+because the filters are SISO, F1 H = H F1 is realised by F1 filtering xi
+before it enters the model.  Augmented state (x3 [F3], x [w, q, theta, k, x_f],
+x1 [F1 on xi]):
+
+    x3' = A3 x3 + B3 u_bar
+    x'  = A x + B (C3 x3 + D3 u_bar) + G (C1 x1 + D1 xi)
+    x1' = A1 x1 + B1 xi
+    y   = C x
+
+C_bar is the LQG/LTR controller of this model (Q_c = C_bar^T C_bar,
+R_c = lambda; Q_o = B_bar B_bar^T + G_bar G_bar^T, R_o) and the controller
+applied to the plant is C_bar followed by F3 (Eqs. 37-38).  With unit weights
+(k = 1, a = b) the filters have no state and C_FW is the LQG/LTR controller.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+import numpy as np
+
+from .estimation import SampledFilter, sampled_filter, zoh_input_matrix
+from .linear_model import LinearModel
+from .lqg import DesignParams, LoopMargins, closed_loop_poles, controller_model, lqg_ltr_gains, loop_margins
+from .vehicle import VehicleParams
 
 
 def _w(default, unit, description):
@@ -32,3 +58,225 @@ class FrequencyWeights:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"frequency-weight parameter {name}={value!r} must be > 0")
+
+    @classmethod
+    def from_corner(cls, corner_rad_s: float, ratio: float) -> "FrequencyWeights":
+        """F1 low-pass and F2 high-pass with the same corner and pass/stop gain ratio (Figure 6).
+
+        F1 = (1 + s/(r w_c)) / (1 + s/w_c): gain 1 below w_c, 1/r above r w_c;
+        F2 = (1 + s/w_c) / (1 + s/(r w_c)): gain 1 below w_c, r above r w_c.
+        ``from_corner(0.01, 100)`` gives the defaults; ratio 1 gives unit weights.
+        """
+        for name, value in (("corner_rad_s", corner_rad_s), ("ratio", ratio)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"frequency-weight {name}={value!r} must be > 0")
+        return cls(
+            fw_k1=1.0, fw_a1=ratio * corner_rad_s, fw_b1=corner_rad_s,
+            fw_k2=1.0, fw_a2=corner_rad_s, fw_b2=ratio * corner_rad_s,
+        )  # fmt: skip
+
+
+def lead_lag(k: float, a: float, b: float):
+    """F(s) = k (1 + s/a) / (1 + s/b) as a ``control.StateSpace``.
+
+    One state (A = -b, B = 1, C = k (b/a)(a - b), D = k b/a) when a != b; a
+    static gain k with no state when a == b (the filter would be 1 anyway).
+    """
+    import control
+
+    for name, value in (("k", k), ("a", a), ("b", b)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"lead-lag parameter {name}={value!r} must be > 0")
+    if a == b:
+        return control.ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[k]])
+    return control.ss([[-b]], [[1.0]], [[k * (b / a) * (a - b)]], [[k * b / a]])
+
+
+def weight_filters(weights: FrequencyWeights):
+    """(F1, F3 = F2^{-1} F1) as ``control.StateSpace`` (F2^{-1} = lead_lag(1/k2, b2, a2))."""
+    import control
+
+    weights.validate()
+    f1 = lead_lag(weights.fw_k1, weights.fw_a1, weights.fw_b1)
+    f2_inv = lead_lag(1.0 / weights.fw_k2, weights.fw_b2, weights.fw_a2)
+    return f1, control.series(f1, f2_inv)
+
+
+@dataclass(frozen=True)
+class FwLqgDesign:
+    """Result of :func:`fw_lqg_design`: the augmented model of Eq. (36) (as read here) and its gains.
+
+    Augmented state x_bar = (x3 [n3], x [5], x1 [n1]); u_bar = K_bar x_bar_hat.
+    """
+
+    model: LinearModel  #: the 5-state design model P (with hydro_scale)
+    params: DesignParams
+    weights: FrequencyWeights
+    F1: object  #: control.StateSpace of F1
+    F3: object  #: control.StateSpace of F3 = F2^{-1} F1
+    A_bar: np.ndarray
+    B_bar: np.ndarray  #: input u_bar
+    G_bar: np.ndarray  #: disturbance xi
+    C_bar: np.ndarray  #: output y = k
+    K_bar: np.ndarray  #: 1 x n_bar, u_bar = K_bar x_bar_hat (Eq. 35)
+    M_bar: np.ndarray  #: n_bar x 1 filter gain
+    Q_o: np.ndarray  #: B_bar B_bar^T + G_bar G_bar^T
+    R_o: float
+
+    @property
+    def n3(self) -> int:
+        return int(np.asarray(self.F3.A).shape[0])
+
+    @property
+    def n1(self) -> int:
+        return int(np.asarray(self.F1.A).shape[0])
+
+    def weighted_controller(self):
+        """C_bar, from y to u_bar (Eqs. 19-20 on the augmented model)."""
+        import control
+
+        A, B, C, K, M = self.A_bar, self.B_bar, self.C_bar, self.K_bar, self.M_bar
+        return control.ss(A + B @ K - M @ C, M, K, np.zeros((1, 1)))
+
+    def controller(self):
+        """C_FW = F3 C_bar from y (m) to beta (rad), Eq. (38), as a ``control.StateSpace``.
+
+        State (x_bar_hat, x3_tilde): x3_tilde' = A3 x3_tilde + B3 K_bar x_bar_hat,
+        beta = C3 x3_tilde + D3 K_bar x_bar_hat.
+        """
+        import control
+
+        A3, B3, C3, D3 = (np.asarray(m, dtype=float) for m in (self.F3.A, self.F3.B, self.F3.C, self.F3.D))
+        A, B, C, K, M = self.A_bar, self.B_bar, self.C_bar, self.K_bar, self.M_bar
+        n, n3 = A.shape[0], self.n3
+        a = np.block([[A + B @ K - M @ C, np.zeros((n, n3))], [B3 @ K, A3]])
+        b = np.vstack([M, np.zeros((n3, 1))])
+        c = np.hstack([D3 @ K, C3])
+        return control.ss(a, b, c, np.zeros((1, 1)))
+
+    def plant(self):
+        """The 5-state design model from beta to y."""
+        return self.model.as_statespace()
+
+    def closed_loop_poles(self, plant=None) -> np.ndarray:
+        return closed_loop_poles(self.plant() if plant is None else plant, self.controller())
+
+    def margins(self, plant=None, omega: np.ndarray | None = None) -> LoopMargins:
+        return loop_margins(self.plant() if plant is None else plant, self.controller(), omega)
+
+
+def augmented_model(model: LinearModel, f1, f3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A_bar, B_bar, G_bar, C_bar) for x_bar = (x3, x, x1), see the module docstring."""
+    A3, B3, C3, D3 = (np.asarray(m, dtype=float) for m in (f3.A, f3.B, f3.C, f3.D))
+    A1, B1, C1, D1 = (np.asarray(m, dtype=float) for m in (f1.A, f1.B, f1.C, f1.D))
+    A, B, G, C = model.A, model.B, model.G, model.C
+    n3, n, n1 = A3.shape[0], A.shape[0], A1.shape[0]
+    A_bar = np.block(
+        [
+            [A3, np.zeros((n3, n)), np.zeros((n3, n1))],
+            [B @ C3, A, G @ C1],
+            [np.zeros((n1, n3)), np.zeros((n1, n)), A1],
+        ]
+    )
+    B_bar = np.vstack([B3, B @ D3, np.zeros((n1, 1))])
+    G_bar = np.vstack([np.zeros((n3, 1)), G @ D1, B1])
+    C_bar = np.hstack([np.zeros((1, n3)), C, np.zeros((1, n1))])
+    return A_bar, B_bar, G_bar, C_bar
+
+
+def fw_lqg_design(
+    vehicle: VehicleParams | None = None, params: DesignParams | None = None, weights: FrequencyWeights | None = None
+) -> FwLqgDesign:
+    """Frequency-weighted LQG/LTR controller, Eq. (34): C_FW = F2^{-1} F1 C_LQ(P F2^{-1} F1, F1 H, lambda).
+
+    lambda = R_c, R_o as in :class:`~auv_cosim.lqg.DesignParams`; the model P
+    uses ``hydro_scale`` like the LQG/LTR design.
+
+    Raises
+    ------
+    ValueError
+        On a non-positive weight or filter parameter, or a design the Riccati
+        equations cannot stabilise.
+    """
+    vehicle = vehicle or VehicleParams()
+    params = params or DesignParams()
+    weights = weights or FrequencyWeights()
+    model = controller_model(vehicle, params)
+    f1, f3 = weight_filters(weights)
+    A_bar, B_bar, G_bar, C_bar = augmented_model(model, f1, f3)
+    K, M, _P, _S, Q_o = lqg_ltr_gains(A_bar, B_bar, G_bar, C_bar, params.R_c, params.R_o)
+    return FwLqgDesign(
+        model=model, params=params, weights=weights, F1=f1, F3=f3,
+        A_bar=A_bar, B_bar=B_bar, G_bar=G_bar, C_bar=C_bar, K_bar=K, M_bar=M, Q_o=Q_o, R_o=params.R_o,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _AugmentedModel:
+    """The A, B, C that :func:`~auv_cosim.estimation.sampled_filter` needs."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+
+
+class FwLqgController:
+    """Discrete-time runtime of C_FW at a communication step h (same scheme as the estimators).
+
+    Each step: the sampled Kalman filter of the augmented model (Van Loan Q_d,
+    R_d = R_o / h, current-estimator form) predicts over h with the previous
+    u_bar held and updates with the newest y; u_bar = K_bar x_bar_hat; the
+    series filter F3 (exact ZOH discretisation) advances over the step just
+    ended with the previous u_bar held, and beta = C3 x3_tilde + D3 u_bar.
+    Hidden state: (x_bar_hat, x3_tilde, u_bar), see :meth:`get_state`.
+    """
+
+    def __init__(self, design: FwLqgDesign):
+        self.design = design
+        self._model = _AugmentedModel(design.A_bar, design.B_bar, design.C_bar)
+        self._k = design.K_bar.ravel().copy()
+        self._c_out = design.C_bar.ravel().copy()
+        f3 = design.F3
+        self._a3 = np.asarray(f3.A, dtype=float)
+        self._b3 = np.asarray(f3.B, dtype=float)
+        self._c3 = np.asarray(f3.C, dtype=float).ravel()
+        self._d3 = float(np.asarray(f3.D)[0, 0])
+        self._steps: dict[float, tuple[SampledFilter, np.ndarray, np.ndarray]] = {}
+        self.x_hat = np.zeros(design.A_bar.shape[0])
+        self.x3 = np.zeros(self._a3.shape[0])
+        self.u_bar = 0.0
+        self.innovation = 0.0
+
+    def discretisation(self, h: float) -> tuple[SampledFilter, np.ndarray, np.ndarray]:
+        """(sampled filter, Phi3, Gamma3) for step ``h`` (s), computed once per distinct step."""
+        key = round(h, 12)
+        cached = self._steps.get(key)
+        if cached is None:
+            filt = sampled_filter(self._model, self.design.Q_o, self.design.R_o, h)
+            import scipy.linalg
+
+            phi3 = scipy.linalg.expm(self._a3 * h)
+            gamma3 = zoh_input_matrix(self._a3, self._b3, h).ravel()
+            cached = self._steps[key] = (filt, phi3, gamma3)
+        return cached
+
+    def step(self, h: float, y: float) -> float:
+        """Advance one step of ``h`` (s) with the newest measured deviation ``y`` (m); beta (rad, unsaturated)."""
+        filt, phi3, gamma3 = self.discretisation(h)
+        prior = filt.Phi @ self.x_hat + filt.Gamma * self.u_bar
+        self.innovation = y - float(self._c_out @ prior)
+        self.x_hat = prior + filt.L * self.innovation
+        self.x3 = phi3 @ self.x3 + gamma3 * self.u_bar
+        self.u_bar = float(self._k @ self.x_hat)
+        return float(self._c3 @ self.x3) + self._d3 * self.u_bar
+
+    def get_state(self) -> tuple:
+        """Copy of the whole hidden state (for fmi2GetFMUstate)."""
+        return (self.x_hat.copy(), self.x3.copy(), self.u_bar, self.innovation)
+
+    def set_state(self, state: tuple) -> None:
+        x_hat, x3, u_bar, innovation = state
+        self.x_hat = np.array(x_hat, dtype=float)
+        self.x3 = np.array(x3, dtype=float)
+        self.u_bar = float(u_bar)
+        self.innovation = float(innovation)
