@@ -1,0 +1,102 @@
+"""``auv-cosim sweep``: grid or Monte Carlo sweep of a scenario on Dask, summary metrics to Parquet.
+
+Examples::
+
+    auv-cosim sweep --scenario fig07 --grid plant.u0=1,2,3 controller.R_c=10,30 -o build/sweep.parquet
+    auv-cosim sweep --scenario fig07 --grid estimator.mode=linear,full_ekf \\
+        --monte-carlo 50 --seed 1 --hydro-uncertainty 0.5 -o build/mc.parquet --plot build/mc.png
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import UserError
+
+EPILOG = """\
+Parameters are <component>.<parameter> of auv_cosim.parameters.SCHEMAS (any name
+an SSV can set).  NAME may join several names with '+' to give them one value
+(plant.u0+controller.u0=1,2,3).  Setting controller.X for a design parameter X
+(u0, R_c, R_o, A_d, G_d, hydro_scale) also sets estimator.X.  Grid points are
+crossed with the Monte Carlo samples (the same samples at every point).  Runs
+already in the table (same run id: hash of scenario, parameters, stop time,
+step, engine) are skipped; failing runs are recorded with their error."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("sweep", help="grid / Monte Carlo sweep on Dask, metrics to a Parquet table",
+                              description=__doc__.split("\n")[0], epilog=EPILOG,
+                              formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="fig07", help="base scenario name or .ssv path (default fig07)")
+    p.add_argument("--scenario-dir", type=Path, default=None, help="directory of scenario SSVs (default ssp/scenarios)")
+    p.add_argument("--grid", nargs="+", default=[], metavar="NAME=V1,V2", help="grid axes (Cartesian product)")
+    p.add_argument("--monte-carlo", type=int, default=0, metavar="N", help="number of random samples")
+    p.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo design (default 0)")
+    for kind, meaning in (("uniform", "NAME=LOW,HIGH"), ("normal", "NAME=MEAN,STD"), ("integers", "NAME=LOW,HIGH"),
+                          ("choice", "NAME=A,B,...")):
+        p.add_argument(f"--{kind}", action="append", default=[], metavar=meaning,
+                       help=f"Monte Carlo: {kind} distribution (repeatable)")
+    p.add_argument("--hydro-uncertainty", type=float, default=0.0, metavar="A",
+                   help="Monte Carlo: multiply each plant C_xu, C_zw, C_zq, C_mw, C_mq by an independent "
+                        "factor uniform in [1-A, 1+A] (controller model nominal)")
+    p.add_argument("--stop-time", type=float, default=100.0, help="stop time (s, default 100)")
+    p.add_argument("--step", type=float, default=0.05, help="communication step (s, default 0.05)")
+    p.add_argument("--monolithic", action="store_true", help="in-process run instead of the co-simulation")
+    p.add_argument("--ssp", type=Path, default=None, help="system.ssp of the co-simulation (default build/system.ssp)")
+    p.add_argument("-o", "--output", type=Path, default=Path("build/sweep.parquet"),
+                   help="Parquet table of run metrics (default build/sweep.parquet)")
+    p.add_argument("--trajectories", type=Path, default=None, metavar="DIR",
+                   help="also write each run's trajectory to DIR/<run_id>.parquet")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="address of an existing Dask scheduler")
+    where.add_argument("--workers", type=int, default=None, help="workers of the embedded LocalCluster (default: cores)")
+    where.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="box plot of a metric's distribution")
+    p.add_argument("--plot-metric", default="max_abs_altitude_error", help="metric of --plot")
+    p.add_argument("--plot-by", nargs="+", default=None, metavar="NAME",
+                   help="group --plot by these parameters (default: the grid parameters)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from .. import sweep
+
+    try:
+        if args.workers is not None and args.workers < 1:
+            raise sweep.SweepError(f"--workers {args.workers}: must be >= 1")
+        if not (args.step > 0.0 and args.stop_time > 0.0):
+            raise sweep.SweepError("--stop-time and --step must be > 0")
+        points = sweep.grid_points(args.grid)
+        samples = None
+        distributions = [sweep.parse_distribution(kind, text) for kind in ("uniform", "normal", "integers", "choice")
+                         for text in getattr(args, kind)]
+        if (distributions or args.hydro_uncertainty) and not args.monte_carlo:
+            raise sweep.SweepError("distributions and --hydro-uncertainty need --monte-carlo N")
+        if args.monte_carlo:
+            base = sweep.read_ssv(sweep.scenario_path(args.scenario, args.scenario_dir))
+            samples = sweep.monte_carlo_samples(args.monte_carlo, args.seed, distributions, args.hydro_uncertainty,
+                                                base)
+        ssp = args.ssp or sweep.DEFAULT_SSP
+        if not args.monolithic and not Path(ssp).is_file():
+            raise sweep.SweepError(f"{ssp} not found: run 'auv-cosim build' first, or use --monolithic")
+        specs = sweep.make_specs(args.scenario, points, args.stop_time, args.step, args.monolithic, ssp,
+                                 args.trajectories, args.scenario_dir, samples)
+        table = sweep.ResultTable(args.output)
+        counts = sweep.run_sweep(specs, table, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
+                                 progress=not args.no_progress, retry_failed=args.retry_failed)
+        sys.stdout.write(f"{counts['total']} runs: {counts['skipped']} already done, {counts['ok']} ok, "
+                         f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s -> {args.output}\n")
+        failed = [r for r in table.rows if r.get("status") != "ok" and r["run_id"] in {s.run_id for s in specs}]
+        for row in failed[:5]:
+            sys.stdout.write(f"  failed {row['run_id']} {row.get('parameters', '')}: {row.get('error', '')}\n")
+        if args.plot:
+            path = sweep.plot_distributions(table.frame(), args.plot, args.plot_metric, args.plot_by)
+            sys.stdout.write(f"plot -> {path}\n")
+    except sweep.SweepError as exc:
+        raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"cannot connect or write: {exc}") from None
+    return 0

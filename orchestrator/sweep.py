@@ -1,0 +1,550 @@
+"""Parameter sweeps of the closed loop on Dask: grid and Monte Carlo designs, resumable.
+
+A sweep is a list of :class:`RunSpec` (a base scenario plus parameter
+overrides ``<component>.<parameter> -> value``), each identified by a hash
+of what determines its result (:func:`run_id`).  :func:`run_one` executes one
+run on a worker and never raises: a failing run comes back as a row with its
+error string.  :class:`ResultTable` keeps the Parquet table of summary
+metrics, rewritten atomically after every finished run, so an interrupted
+sweep keeps what it has done and a restart skips those runs.
+
+Linked design parameters: the estimator's design must match the
+controller's (u0, R_c, R_o, A_d, G_d, hydro_scale, docs/CONTRIBUTING), so an
+override of ``controller.X`` for one of those also sets ``estimator.X``
+unless the design sets ``estimator.X`` itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auv_cosim.parameters import DESIGN_SCHEMA, SCHEMAS, coerce
+
+COMPONENTS = ("plant", "estimator", "controller")
+#: Design parameters that must agree between estimator and controller.
+LINKED_DESIGN = tuple(name for name, *_ in DESIGN_SCHEMA)
+#: Plant hydrodynamic coefficients that ``--hydro-uncertainty`` perturbs (D_h of Appendix A).
+HYDRO_COEFFICIENTS = ("C_xu", "C_zw", "C_zq", "C_mw", "C_mq")
+#: Version of the run-id recipe; bump when what determines a result changes.
+RUN_ID_VERSION = 1
+
+_REPO = Path(__file__).resolve().parent.parent
+DEFAULT_SCENARIO_DIR = _REPO / "ssp" / "scenarios"
+DEFAULT_SSP = _REPO / "build" / "system.ssp"
+
+
+class SweepError(ValueError):
+    """Bad sweep input (parameter name, value, distribution); the CLI turns it into a UserError."""
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """``"plant.u0"`` -> ``("plant", "u0")``, checked against the component schemas."""
+    component, _, parameter = name.partition(".")
+    if component not in SCHEMAS or not parameter:
+        raise SweepError(f"parameter {name!r} must be <component>.<parameter> with component one of "
+                         f"{', '.join(COMPONENTS)}")
+    if parameter not in {n for n, *_ in SCHEMAS[component]}:
+        raise SweepError(f"parameter {name!r}: {component} has no parameter {parameter!r}")
+    return component, parameter
+
+
+def parameter_type(name: str) -> type:
+    component, parameter = split_name(name)
+    return next(t for n, t, *_ in SCHEMAS[component] if n == parameter)
+
+
+def typed_value(name: str, text):
+    """``text`` converted to the schema type of parameter ``name`` (SweepError if it cannot be)."""
+    component, parameter = split_name(name)
+    try:
+        return coerce(component, {parameter: text})[parameter]
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def read_ssv(path: Path) -> dict:
+    """Flat ``{"component.parameter": value}`` of a scenario SSV (via :func:`auv_cosim.scenarios.read_ssv`)."""
+    from auv_cosim.scenarios import read_ssv as read_nested
+
+    try:
+        _name, _description, nested = read_nested(str(path))
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"cannot read scenario {path}: {exc}") from None
+    return {f"{c}.{p}": v for c, params in nested.items() for p, v in params.items()}
+
+
+def scenario_path(scenario: str, scenario_dir: Path | None = None) -> Path:
+    """Path of a scenario given by name (``fig07``) or as an .ssv path."""
+    path = Path(scenario)
+    if path.suffix == ".ssv" or path.exists():
+        candidate = path
+    else:
+        candidate = Path(scenario_dir or DEFAULT_SCENARIO_DIR) / f"{scenario}.ssv"
+    if not candidate.is_file():
+        known = sorted(p.stem for p in Path(scenario_dir or DEFAULT_SCENARIO_DIR).glob("*.ssv"))
+        raise SweepError(f"scenario {scenario!r} not found (known: {', '.join(known) or 'none'})")
+    return candidate
+
+
+def component_values(base: dict, overrides: dict) -> dict:
+    """Per-component parameter dicts: the base scenario, then the overrides, linked design mirrored."""
+    merged = dict(base)
+    merged.update(overrides)
+    for name in LINKED_DESIGN:
+        if f"controller.{name}" in overrides and f"estimator.{name}" not in overrides:
+            merged[f"estimator.{name}"] = overrides[f"controller.{name}"]
+    values = {c: {} for c in COMPONENTS}
+    for name, value in merged.items():
+        component, parameter = name.split(".", 1)
+        values[component][parameter] = value
+    return values
+
+
+# --------------------------------------------------------------------------- designs
+
+
+def parse_assignment(text: str) -> tuple[list[str], list[str]]:
+    """``"plant.u0=1,2"`` -> (["plant.u0"], ["1", "2"]); ``"a+b=..."`` sets both names to each value."""
+    names, sep, values = text.partition("=")
+    if not sep or not names or not values:
+        raise SweepError(f"{text!r} is not NAME=VALUE[,VALUE...]")
+    name_list = [n.strip() for n in names.split("+")]
+    for name in name_list:
+        split_name(name)
+    return name_list, [v.strip() for v in values.split(",")]
+
+
+def grid_points(assignments: list[str]) -> list[dict]:
+    """Cartesian product of ``NAME=v1,v2,...`` assignments, values typed by the schemas."""
+    axes = []
+    for text in assignments:
+        names, values = parse_assignment(text)
+        axes.append([{n: typed_value(n, v) for n in names} for v in values])
+    points = []
+    for combo in itertools.product(*axes):
+        point = {}
+        for part in combo:
+            point.update(part)
+        points.append(point)
+    return points or [{}]
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """A random parameter of a Monte Carlo design."""
+
+    names: tuple  #: parameters that receive the (same) drawn value
+    kind: str  #: uniform, normal, choice
+    args: tuple
+
+    def draw(self, rng: np.random.Generator):
+        if self.kind == "uniform":
+            return float(rng.uniform(*self.args))
+        if self.kind == "normal":
+            return float(rng.normal(*self.args))
+        if self.kind == "integers":
+            return int(rng.integers(self.args[0], self.args[1] + 1))
+        return self.args[int(rng.integers(len(self.args)))]
+
+
+def parse_distribution(kind: str, text: str) -> Distribution:
+    """``uniform NAME=lo,hi``, ``normal NAME=mean,std``, ``integers NAME=lo,hi``, ``choice NAME=a,b,...``."""
+    names, values = parse_assignment(text)
+    if kind == "choice":
+        return Distribution(tuple(names), kind, tuple(typed_value(names[0], v) for v in values))
+    if len(values) != 2:
+        raise SweepError(f"--{kind} {text!r}: expected two numbers")
+    try:
+        a, b = (float(v) for v in values)
+    except ValueError:
+        raise SweepError(f"--{kind} {text!r}: {values} are not numbers") from None
+    if kind == "uniform" and not a < b:
+        raise SweepError(f"--uniform {text!r}: low {a} must be < high {b}")
+    if kind == "normal" and not b >= 0.0:
+        raise SweepError(f"--normal {text!r}: standard deviation {b} must be >= 0")
+    if kind == "integers":
+        if a != int(a) or b != int(b) or a > b:
+            raise SweepError(f"--integers {text!r}: expected integers lo <= hi")
+        a, b = int(a), int(b)
+    for name in names:
+        expected = (int, float) if kind == "integers" else (float,)
+        if parameter_type(name) not in expected:
+            raise SweepError(f"--{kind} {text!r}: {name} is a {parameter_type(name).__name__} parameter")
+    return Distribution(tuple(names), kind, (a, b))
+
+
+def monte_carlo_samples(n: int, seed: int, distributions: list[Distribution], hydro_uncertainty: float,
+                        base: dict) -> list[dict]:
+    """``n`` parameter draws; sample i depends only on (seed, i), so growing n keeps earlier samples.
+
+    ``hydro_uncertainty`` = a multiplies each plant coefficient of
+    :data:`HYDRO_COEFFICIENTS` by an independent factor uniform in [1-a, 1+a]
+    (the controller's and estimator's model stay nominal).
+    """
+    if n < 1:
+        raise SweepError(f"--monte-carlo {n}: must be >= 1")
+    if not (0.0 <= hydro_uncertainty < 1.0):
+        raise SweepError(f"--hydro-uncertainty {hydro_uncertainty}: must be in [0, 1)")
+    defaults = {name: default for name, _t, default, *_ in SCHEMAS["plant"]}
+    samples = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, i])
+        sample = {}
+        if hydro_uncertainty > 0.0:
+            for coefficient in HYDRO_COEFFICIENTS:
+                nominal = base.get(f"plant.{coefficient}", defaults[coefficient])
+                factor = rng.uniform(1.0 - hydro_uncertainty, 1.0 + hydro_uncertainty)
+                sample[f"plant.{coefficient}"] = float(nominal * factor)
+        for dist in distributions:
+            value = dist.draw(rng)
+            for name in dist.names:
+                sample[name] = value
+        samples.append(sample)
+    return samples
+
+
+# --------------------------------------------------------------------------- runs
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: everything a worker needs, picklable."""
+
+    run_id: str
+    scenario: str  #: scenario name
+    scenario_file: str  #: its .ssv path
+    overrides: dict  #: "component.parameter" -> typed value
+    stop_time: float = 100.0
+    step: float = 0.05
+    monolithic: bool = False
+    ssp_path: str = str(DEFAULT_SSP)
+    trajectory_dir: str | None = None
+    sample: int = -1  #: Monte Carlo index, -1 for a pure grid point
+    base: dict = field(default_factory=dict)  #: the scenario's own values (read once by the client)
+
+
+def run_id(scenario: str, scenario_text: bytes, overrides: dict, stop_time: float, step: float,
+           monolithic: bool) -> str:
+    """Hash of everything that determines a run's result (16 hex digits)."""
+    key = {
+        "version": RUN_ID_VERSION,
+        "scenario": scenario,
+        "scenario_sha256": hashlib.sha256(scenario_text).hexdigest(),
+        "overrides": {k: repr(v) for k, v in sorted(overrides.items())},
+        "stop_time": repr(float(stop_time)),
+        "step": repr(float(step)),
+        "engine": "monolithic" if monolithic else "cosim",
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def make_specs(scenario: str, points: list[dict], stop_time: float, step: float, monolithic: bool,
+               ssp_path: str | Path = DEFAULT_SSP, trajectory_dir: str | Path | None = None,
+               scenario_dir: Path | None = None, samples: list[dict] | None = None) -> list[RunSpec]:
+    """Specs of the grid points crossed with the Monte Carlo samples (common samples for every point)."""
+    path = scenario_path(scenario, scenario_dir)
+    text = path.read_bytes()
+    base = read_ssv(path)
+    name = path.stem
+    specs, seen = [], set()
+    sample_list = list(enumerate(samples)) if samples else [(-1, {})]
+    for point in points:
+        for index, sample in sample_list:
+            overrides = dict(sample)
+            overrides.update(point)  # an explicit grid value wins over a drawn one
+            rid = run_id(name, text, overrides, stop_time, step, monolithic)
+            if rid in seen:
+                continue
+            seen.add(rid)
+            specs.append(RunSpec(rid, name, str(path), overrides, float(stop_time), float(step), bool(monolithic),
+                                 str(ssp_path), None if trajectory_dir is None else str(trajectory_dir), index,
+                                 base))
+    return specs
+
+
+def summary_metrics(results: dict) -> dict:
+    """Summary metrics of one run: :func:`auv_cosim.metrics.run_metrics` when it exists."""
+    try:
+        from auv_cosim.metrics import run_metrics
+    except ImportError:
+        run_metrics = None
+    if run_metrics is not None:
+        metrics = run_metrics(results)
+        return {k: _scalar(v) for k, v in dict(metrics).items() if _is_scalar(v)}
+    error = np.asarray(results["altitude_error"], dtype=float)
+    beta = np.asarray(results["beta"], dtype=float)
+    return {
+        "max_abs_altitude_error": float(np.max(np.abs(error))),
+        "rms_altitude_error": float(np.sqrt(np.mean(error * error))),
+        "final_altitude_error": float(error[-1]),
+        "min_altitude": float(np.min(results["altitude"])),
+        "max_abs_beta": float(np.max(np.abs(beta))),
+    }
+
+
+def _is_scalar(v) -> bool:
+    return isinstance(v, (int, float, str, bool, np.integer, np.floating, np.bool_))
+
+
+def _scalar(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def simulate(spec: RunSpec) -> dict:
+    """Results ``{"time": array, signal: array}`` of one run, co-simulated or monolithic."""
+    values = component_values(spec.base, spec.overrides)
+    if spec.monolithic:
+        from auv_cosim.closed_loop import run_reference
+
+        return run_reference(values["plant"], values["estimator"], values["controller"], spec.stop_time, spec.step)
+    from .master import run_ssp  # the co-simulation master (orchestrator/master.py)
+
+    flat = {f"{c}.{p}": v for c, params in values.items() for p, v in params.items()}
+    return _results_dict(run_ssp(spec.ssp_path, parameters=flat, stop_time=spec.stop_time, step=spec.step))
+
+
+def _results_dict(results) -> dict:
+    """Column dict from whatever the master returns (dict of arrays or a structured array)."""
+    if isinstance(results, dict):
+        return {k: np.asarray(v) for k, v in results.items()}
+    if getattr(results, "dtype", None) is not None and results.dtype.names:
+        return {k: np.asarray(results[k]) for k in results.dtype.names}
+    for attribute in ("results", "data", "signals"):
+        inner = getattr(results, attribute, None)
+        if inner is not None:
+            return _results_dict(inner)
+    raise TypeError(f"cannot read results of type {type(results).__name__}")
+
+
+def run_one(spec: RunSpec) -> dict:
+    """Execute one run; returns its table row.  Never raises: a failure is a row with ``error``."""
+    started = time.perf_counter()
+    row = {"run_id": spec.run_id, "scenario": spec.scenario, "engine": "monolithic" if spec.monolithic else "cosim",
+           "stop_time": spec.stop_time, "step": spec.step, "sample": spec.sample,
+           "parameters": json.dumps(spec.overrides, sort_keys=True), "pid": os.getpid()}
+    row.update({f"param:{k}": v for k, v in spec.overrides.items()})
+    try:
+        results = simulate(spec)
+        row.update(summary_metrics(results))
+        if spec.trajectory_dir:
+            row["trajectory"] = write_trajectory(Path(spec.trajectory_dir) / f"{spec.run_id}.parquet", results)
+        row["status"], row["error"] = "ok", ""
+    except Exception as exc:  # noqa: BLE001 - a failing run is data, the sweep goes on
+        row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}"
+    row["wall_time_s"] = time.perf_counter() - started
+    row["finished_at"] = time.time()
+    return row
+
+
+def write_trajectory(path: Path, results: dict) -> str:
+    """One run's trajectory as Parquet (columns time and the signals), written atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table = pa.table({k: np.asarray(v, dtype=float) for k, v in results.items() if np.ndim(v) == 1})
+    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+    return str(path)
+
+
+def _atomic(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# --------------------------------------------------------------------------- table
+
+
+class ResultTable:
+    """Parquet table of run rows, rewritten atomically after each added row."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.rows: list[dict] = []
+        if self.path.exists():
+            import pyarrow.parquet as pq
+
+            try:
+                self.rows = pq.read_table(self.path).to_pylist()
+            except Exception as exc:  # noqa: BLE001
+                raise SweepError(f"cannot read results table {self.path}: {exc}") from None
+
+    def done_ids(self, retry_failed: bool = False) -> set:
+        return {r["run_id"] for r in self.rows if not (retry_failed and r.get("status") != "ok")}
+
+    def add(self, row: dict, flush: bool = True) -> None:
+        self.rows = [r for r in self.rows if r["run_id"] != row["run_id"]] + [row]
+        if flush:
+            self.flush()
+
+    def flush(self) -> None:
+        import pandas as pd
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        frame = pd.DataFrame(self.rows)
+        _atomic(self.path, lambda tmp: frame.to_parquet(tmp, engine="pyarrow", index=False))
+
+    def frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
+
+# --------------------------------------------------------------------------- execution
+
+
+def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = None, scheduler: str | None = None,
+              serial: bool = False, progress: bool = True, retry_failed: bool = False) -> dict:
+    """Run the specs not yet in ``table`` and add their rows as they finish.
+
+    ``serial`` runs in this process (no Dask); else on ``scheduler`` (an
+    existing Dask cluster) or an embedded ``LocalCluster`` with ``workers``
+    processes (one per core by default), one thread each.
+    Returns counts: total, skipped, ok, failed and the wall time (s).
+    """
+    done = table.done_ids(retry_failed)
+    todo = [s for s in specs if s.run_id not in done]
+    counts = {"total": len(specs), "skipped": len(specs) - len(todo), "ok": 0, "failed": 0}
+    started = time.perf_counter()
+    bar = _progress(len(todo), progress)
+
+    def record(row):
+        table.add(row)
+        counts["ok" if row["status"] == "ok" else "failed"] += 1
+        bar.update(1)
+        bar.set_postfix(failed=counts["failed"], refresh=False)
+
+    try:
+        if not todo:
+            pass
+        elif serial:
+            for spec in todo:
+                record(run_one(spec))
+        else:
+            _run_on_dask(todo, record, workers, scheduler)
+    finally:
+        bar.close()
+    counts["wall_time_s"] = time.perf_counter() - started
+    return counts
+
+
+def _run_on_dask(todo, record, workers, scheduler):
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler, timeout=30)
+    else:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    try:
+        by_key = {}
+        futures = []
+        for spec in todo:
+            future = client.submit(run_one, spec, key=f"run-{spec.run_id}", pure=False, retries=0)
+            by_key[future.key] = spec
+            futures.append(future)
+        for future in as_completed(futures):
+            spec = by_key[future.key]
+            try:
+                row = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. a worker died: record it, go on
+                row = {"run_id": spec.run_id, "scenario": spec.scenario, "sample": spec.sample,
+                       "engine": "monolithic" if spec.monolithic else "cosim", "stop_time": spec.stop_time,
+                       "step": spec.step, "parameters": json.dumps(spec.overrides, sort_keys=True),
+                       "status": "failed", "error": f"{type(exc).__name__}: {exc}", "finished_at": time.time()}
+                row.update({f"param:{k}": v for k, v in spec.overrides.items()})
+            record(row)
+            future.release()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="sweep", unit="run", disable=not enabled or total == 0, dynamic_ncols=True)
+
+
+# --------------------------------------------------------------------------- plot
+
+
+def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_error", by: list[str] | None = None,
+                       title: str | None = None) -> Path:
+    """Box plot (with the points over it) of ``metric`` grouped by the parameter columns ``by``.
+
+    By default the groups are the grid parameters: the ``param:`` columns
+    that take few distinct values (not the Monte Carlo draws).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = frame[frame["status"] == "ok"] if "status" in frame else frame
+    if metric not in ok:
+        raise SweepError(f"--plot-metric {metric!r} is not a column of the table "
+                         f"(metrics: {', '.join(c for c in ok.columns if _is_metric(ok, c))})")
+    if by is None:
+        by = [c for c in ok.columns if c.startswith("param:") and 1 < ok[c].nunique() <= 12
+              and ok[c].nunique() < max(2, len(ok))]
+    else:
+        by = [c if c.startswith("param:") else f"param:{c}" for c in by]
+        missing = [c for c in by if c not in ok]
+        if missing:
+            raise SweepError(f"--plot-by {', '.join(m[6:] for m in missing)}: not a swept parameter")
+    groups = list(ok.groupby(by, sort=True)) if by else [("all runs", ok)]
+    labels, data = [], []
+    for key, group in groups:
+        key = key if isinstance(key, tuple) else (key,)
+        labels.append("\n".join(f"{b[6:]}={k}" for b, k in zip(by, key)) if by else "all runs")
+        data.append(group[metric].to_numpy(dtype=float))
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.8 * len(data)), 4.2))
+    ax.boxplot(data, showfliers=False)
+    ax.set_xticks(range(1, len(labels) + 1), labels)
+    rng = np.random.default_rng(0)
+    for i, values in enumerate(data, start=1):
+        ax.plot(i + rng.uniform(-0.12, 0.12, len(values)), values, ".", alpha=0.5, color="tab:blue")
+    ax.set_ylabel(metric)
+    failed = int((frame["status"] != "ok").sum()) if "status" in frame else 0
+    ax.set_title(title or f"{metric}: {len(ok)} runs" + (f" ({failed} failed, not shown)" if failed else ""))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic(path, lambda tmp: fig.savefig(tmp))
+    plt.close(fig)
+    return path
+
+
+def _is_metric(frame, column: str) -> bool:
+    return (not column.startswith("param:") and column not in ("run_id", "sample", "stop_time", "step", "pid",
+                                                                 "wall_time_s", "finished_at")
+            and frame[column].dtype.kind == "f")
+
+

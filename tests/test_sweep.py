@@ -1,0 +1,131 @@
+"""Sweeps: designs, run ids, a small Dask sweep that resumes and survives a failing run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from auv_cosim.closed_loop import run_reference
+from auv_cosim.parameters import defaults
+from orchestrator import sweep
+
+STOP_TIME = 5.0  # s: short runs, the sweep machinery is what is under test
+
+
+def test_grid_is_cartesian_product_typed_by_schema():
+    points = sweep.grid_points(["plant.u0=1,2,3", "controller.R_c=10,30", "estimator.mode=linear,full_ekf"])
+    assert len(points) == 3 * 2 * 2
+    assert {(p["plant.u0"], p["controller.R_c"], p["estimator.mode"]) for p in points} == {
+        (u, r, m) for u in (1.0, 2.0, 3.0) for r in (10.0, 30.0) for m in ("linear", "full_ekf")
+    }
+    assert all(isinstance(p["plant.u0"], float) for p in points)
+
+
+def test_joined_names_share_one_value():
+    points = sweep.grid_points(["plant.u0+controller.u0=1,3"])
+    assert points == [{"plant.u0": 1.0, "controller.u0": 1.0}, {"plant.u0": 3.0, "controller.u0": 3.0}]
+
+
+@pytest.mark.parametrize("text", ["plant.nope=1", "pump.u0=1", "plant.u0", "plant.u0=abc", "plant.seed=1.5"])
+def test_bad_assignment_names_the_parameter(text):
+    with pytest.raises(sweep.SweepError, match=text.split("=")[0].split(".")[-1] if "=" in text else "NAME"):
+        sweep.grid_points([text])
+
+
+def test_controller_design_override_is_mirrored_to_estimator():
+    values = sweep.component_values({"estimator.R_c": 30.0, "controller.R_c": 30.0},
+                                    {"controller.R_c": 10.0, "controller.hydro_scale": 0.5})
+    assert values["estimator"]["R_c"] == 10.0 and values["estimator"]["hydro_scale"] == 0.5
+    # an explicit estimator value is kept
+    values = sweep.component_values({}, {"controller.R_c": 10.0, "estimator.R_c": 20.0})
+    assert values["estimator"]["R_c"] == 20.0
+
+
+def test_hydro_uncertainty_factors_are_independent_uniform_and_reproducible():
+    nominal = defaults("plant")
+    samples = sweep.monte_carlo_samples(400, 7, [], 0.5, {})
+    factors = np.array([[s[f"plant.{c}"] / nominal[c] for c in sweep.HYDRO_COEFFICIENTS] for s in samples])
+    assert factors.min() >= 0.5 and factors.max() <= 1.5
+    # uniform on [0.5, 1.5]: mean 1, variance 1/12; coefficients uncorrelated
+    assert np.allclose(factors.mean(axis=0), 1.0, atol=0.05)
+    assert np.allclose(factors.var(axis=0), 1.0 / 12.0, rtol=0.2)
+    corr = np.corrcoef(factors.T)
+    assert np.max(np.abs(corr - np.eye(5))) < 0.2
+    # only the plant's coefficients; the same seed gives the same samples, a prefix stays a prefix
+    assert all(name.startswith("plant.") for s in samples for name in s)
+    assert sweep.monte_carlo_samples(10, 7, [], 0.5, {}) == samples[:10]
+
+
+def test_run_id_depends_on_what_determines_the_result():
+    a = sweep.run_id("fig07", b"x", {"plant.u0": 1.0}, 100.0, 0.05, False)
+    assert a == sweep.run_id("fig07", b"x", {"plant.u0": 1.0}, 100, 0.05, False)
+    others = {sweep.run_id("fig07", b"x", {"plant.u0": 2.0}, 100.0, 0.05, False),
+              sweep.run_id("fig07", b"y", {"plant.u0": 1.0}, 100.0, 0.05, False),
+              sweep.run_id("fig07", b"x", {"plant.u0": 1.0}, 50.0, 0.05, False),
+              sweep.run_id("fig07", b"x", {"plant.u0": 1.0}, 100.0, 0.05, True)}
+    assert a not in others and len(others) == 4
+
+
+@pytest.mark.slow
+def test_small_sweep_on_local_cluster_resumes_and_records_failure(tmp_path):
+    table_path = tmp_path / "sweep.parquet"
+    # R_c = -1 is rejected by the LQ design: that run must fail alone.
+    points = sweep.grid_points(["controller.R_c=10,30,-1"])
+    specs = sweep.make_specs("fig07", points, STOP_TIME, 0.05, monolithic=True, trajectory_dir=tmp_path / "traj")
+    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), workers=2, progress=False)
+    assert (counts["ok"], counts["failed"], counts["skipped"]) == (2, 1, 0)
+
+    first = pd.read_parquet(table_path).set_index("run_id")
+    assert len(first) == 3
+    failed = first[first["status"] == "failed"]
+    assert len(failed) == 1 and failed["param:controller.R_c"].iloc[0] == -1.0
+    assert "R_c" in failed["error"].iloc[0]
+    assert first["pid"].nunique() == 2  # both workers took runs
+
+    # The sweep's metrics equal a direct in-process run with the same parameters.
+    base = sweep.read_ssv(sweep.scenario_path("fig07"))
+    values = sweep.component_values(base, {"controller.R_c": 10.0})
+    assert values["estimator"]["R_c"] == 10.0
+    direct = run_reference(values["plant"], values["estimator"], values["controller"], STOP_TIME, 0.05)
+    row = first[first["param:controller.R_c"] == 10.0].iloc[0]
+    assert row["max_abs_altitude_error"] == pytest.approx(np.max(np.abs(direct["altitude_error"])), rel=1e-12)
+    trajectory = pd.read_parquet(row["trajectory"])
+    assert np.array_equal(trajectory["altitude_error"].to_numpy(), direct["altitude_error"])
+
+    # Resume with one more grid point: only that one runs, earlier rows are untouched.
+    points = sweep.grid_points(["controller.R_c=10,30,-1,50"])
+    specs = sweep.make_specs("fig07", points, STOP_TIME, 0.05, monolithic=True)
+    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), workers=2, progress=False)
+    assert (counts["ok"], counts["failed"], counts["skipped"]) == (1, 0, 3)
+    second = pd.read_parquet(table_path).set_index("run_id")
+    assert len(second) == 4
+    assert second.loc[first.index, "finished_at"].equals(first["finished_at"])  # not executed again
+    assert second.drop(index=first.index)["param:controller.R_c"].tolist() == [50.0]
+
+
+def test_cli_sweep_serial_writes_table_and_plot(tmp_path, capsys):
+    from orchestrator.cli import main
+
+    out = tmp_path / "mc.parquet"
+    plot = tmp_path / "mc.png"
+    argv = ["sweep", "--scenario", "fig07", "--grid", "estimator.mode=linear,full_ekf", "--monte-carlo", "2",
+            "--seed", "3", "--hydro-uncertainty", "0.5", "--stop-time", "2", "--monolithic", "--serial",
+            "--no-progress", "-o", str(out), "--plot", str(plot)]
+    assert main(argv) == 0
+    table = pd.read_parquet(out)
+    assert len(table) == 4 and (table["status"] == "ok").all()
+    # common random numbers: both estimators see the same two perturbed plants
+    draws = table.groupby("param:estimator.mode")["param:plant.C_zw"].apply(sorted)
+    assert draws["linear"] == draws["full_ekf"]
+    assert plot.stat().st_size > 0
+    assert main(argv) == 0  # second time: everything skipped
+    assert "4 already done" in capsys.readouterr().out
+
+
+def test_cli_bad_parameter_is_one_line_user_error(tmp_path, capsys):
+    from orchestrator.cli import main
+
+    assert main(["sweep", "--grid", "plant.warp=1", "--monolithic", "-o", str(tmp_path / "x.parquet")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "warp" in err[0]
