@@ -81,13 +81,18 @@ def heave_pitch_inertia(p: VehicleParams) -> np.ndarray:
 
 
 def heave_pitch_matrix(p: VehicleParams, u0: float) -> np.ndarray:
-    """(a_ij) of Eq. (10): (M_I^p)^{-1} u0 [[C_zw, C_zq + m], [C_mw, C_mq - m x_g]].
+    """(a_ij) of Eq. (10): (M_I^p)^{-1} u0 [[C_zw, C_zq + s m], [C_mw, C_mq - m x_g]].
 
-    The ``+m`` is the Coriolis term m q u linearised at u0 (Appendix A ``Cr``);
-    ``- m x_g`` is its pitch-row counterpart, zero for the paper's x_g = 0.
+    The ``+m`` is the Coriolis term m q u of the heave row linearised at
+    (u0, 0, 0) (Appendix A ``Cr``; s = ``coriolis_sign``, -1 for Eq. (1) as
+    printed); ``- m x_g`` is the pitch-row term -m x_g u q of ``Cr``, which
+    the switch does not flip and which is zero for the paper's x_g = 0.
+    The wing incidence lift and the propeller heave force also depend on w
+    but Eq. (10) leaves them out (``tests/test_linear_model.py`` quantifies
+    them).
     """
     coriolis = p.m * p.coriolis_sign
-    d = np.array([[p.C_zw, p.C_zq + coriolis], [p.C_mw, p.C_mq - p.m * p.x_g * p.coriolis_sign]])
+    d = np.array([[p.C_zw, p.C_zq + coriolis], [p.C_mw, p.C_mq - p.m * p.x_g]])
     return np.linalg.solve(heave_pitch_inertia(p), u0 * d)
 
 

@@ -5,29 +5,32 @@ State ``(u, w, q, x_c, z_c, theta_c)``: surge and heave speed (m/s), pitch rate
 down) and pitch angle (rad, positive nose up).  Inputs: wing angle ``beta``
 (rad) and propeller rotation rate ``nu`` (rev/s).
 
-The hot path (:func:`vehicle_derivatives`, :func:`rk4_step`) is plain scalar
+The hot path (:meth:`VehicleDynamics.derivatives`, :meth:`~VehicleDynamics.rk4_step`) is plain scalar
 ``math`` on floats: it is called four times per internal integration step and a
 numpy call costs more than the whole right-hand side.
 
-Readings of the printed equations (see ``docs/modelling.md``):
+Readings of the printed equations, numeric switches of :class:`VehicleParams`
+so that they map to FMI Reals (see ``docs/modelling.md``):
 
-* Coriolis, Eq. (1): the Appendix A matrix ``Cr`` (rigid-body term
-  ``m q (-w + x_g q, u + z_g q, -x_g u - z_g w)``), which is what the linear
-  model Eq. (10) is built on.  ``coriolis="eq1"`` flips the sign of the (u, w)
-  block to the matrix printed in Eq. (1).
-* Wing moment, Eq. (6), third row: force times lever arm
+* ``coriolis_sign`` (Eq. 1): +1, the Appendix A matrix ``Cr``, rigid-body term
+  ``m q (-w + x_g q, u + z_g q, -x_g u - z_g w)``, which is what the linear
+  model Eq. (10) is built on; -1 flips the (u, w) block to the matrix printed
+  in Eq. (1).  Either way the term does no work.  Added-mass Coriolis and
+  Munk terms beyond D_h are not modelled (the added masses are zero).
+* ``wing_moment_printed`` (Eq. 6, third row): 0, force times lever arm
   ``M_w = -Z_w (-0.2 c_w cos(beta) + d_aw) + X_w (0.2 c_w sin(beta))``;
-  ``wing_moment="printed"`` keeps the extra ``0.5 rho S_w V^2`` factor.
-* Cross-flow lift, Eq. (6): ``2.1 |alpha| alpha`` (a symmetric wing);
-  ``crossflow="printed"`` gives the printed ``2.1 alpha^2``.
-* Propeller pitch moment, Eq. (7), third row: kept (``propeller_pitch_moment``),
-  as the paper adds it to the pitch row.
+  1 keeps the extra ``0.5 rho S_w V^2`` factor as printed.
+* ``crossflow_abs`` (Eq. 6, C_zsw): 1, ``2.1 |alpha| alpha`` (a symmetric
+  wing); 0, the printed ``2.1 alpha^2``.
+* ``propeller_pitch_moment`` (Eq. 7, third row): 1 adds
+  ``-rho |nu| nu D_p^5 K_Q(J)`` to the pitch row as the paper does; 0 drops it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -99,6 +102,43 @@ class VehicleParams:
         """Wing surface S_w = b_w c_w (m^2)."""
         return self.b_w * self.c_w
 
+    # Per-parameter-set constants of the hot path, computed on first use.  A
+    # cached_property writes the instance __dict__ directly, so it works on a
+    # frozen dataclass; it is not a field (eq, hash, replace and the FMU
+    # schemas ignore it) and ``replace`` gives a fresh cache.
+    @cached_property
+    def _wing_constants(self) -> tuple:
+        return (
+            self.C_zow,
+            self.C_xow,
+            self.crossflow_coefficient,
+            bool(self.crossflow_abs),
+            self.c_w / (2.0 * math.pi * self.b_w),
+            0.5 * self.rho * self.S_w,
+            0.2 * self.c_w,
+            self.d_aw,
+            bool(self.wing_moment_printed),
+        )
+
+    @cached_property
+    def _propeller_constants(self) -> tuple:
+        d, rho = self.D_p, self.rho
+        return (
+            d,
+            rho * d**4,
+            rho * d**3 * self.C_n,
+            rho * d**5 if self.propeller_pitch_moment else 0.0,
+            self.C_t0, self.C_t1, self.C_t2, self.C_t3,
+            self.C_q0, self.C_q1, self.C_q2, self.C_q3,
+        )
+
+    @cached_property
+    def _restoring_constants(self) -> tuple:
+        """(W - B, z_g W - z_b B, x_g W - x_b B) of Gamma_g (N, N.m, N.m)."""
+        weight = self.m * self.g
+        buoyancy = self.rho * self.g * self.volume
+        return (weight - buoyancy, self.z_g * weight - self.z_b * buoyancy, self.x_g * weight - self.x_b * buoyancy)
+
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first physically impossible value."""
         positive = ("m", "I_yy", "rho", "c_w", "b_w", "D_p", "beta_max", "volume")
@@ -112,6 +152,9 @@ class VehicleParams:
                 raise ValueError(f"vehicle parameter {f.name}={value!r} must be finite")
         if self.coriolis_sign not in (1.0, -1.0):
             raise ValueError(f"vehicle parameter coriolis_sign={self.coriolis_sign!r} must be +1 or -1")
+        for name in ("crossflow_abs", "wing_moment_printed", "propeller_pitch_moment"):
+            if getattr(self, name) not in (0.0, 1.0):
+                raise ValueError(f"vehicle parameter {name}={getattr(self, name)!r} must be 0 or 1")
         if abs(np.linalg.det(inertia_matrix(self))) < 1e-12:
             raise ValueError("vehicle inertia matrix M_I is singular (check m, I_yy and added masses)")
 
@@ -143,23 +186,30 @@ def inertia_matrix(p: VehicleParams) -> np.ndarray:
 def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float, float, float]:
     """Wing force and moment U_cw of Eq. (6): (X_w [N], Z_w [N], M_w [N.m]).
 
-    The incidence is epsilon = asin(w / V) (Eq. 4) with V^2 = u^2 + w^2 (Eq. 3).
+    The incidence is epsilon = asin(w / V) (Eq. 4) with V^2 = u^2 + w^2 (Eq. 3);
+    alpha = epsilon + beta is the angle of the flow on the wing and
+
+    * C_xsw = -(C_xow + c_w (C_zow alpha)^2 / (2 pi b_w)),
+    * C_zsw = -(C_zow alpha + 2.1 |alpha| alpha)  (``crossflow_abs=0``: 2.1 alpha^2),
+    * X_w = q_d (C_zsw sin(beta) + C_xsw cos(beta)), Z_w = q_d (C_zsw cos(beta) - C_xsw sin(beta)),
+      q_d = 0.5 rho S_w V^2,
+    * M_w = -Z_w (-0.2 c_w cos(beta) + d_aw) + X_w (0.2 c_w sin(beta))  (force times lever arm;
+      ``wing_moment_printed=1`` multiplies it by the printed extra q_d).
     """
     v2 = u * u + w * w
     if v2 == 0.0:
         return 0.0, 0.0, 0.0
-    eps = math.asin(w / math.sqrt(v2))
-    alpha = eps + beta
-    lift = p.C_zow * alpha
-    cross = abs(alpha) * alpha if p.crossflow_abs else alpha * alpha
-    c_zsw = -(lift + p.crossflow_coefficient * cross)
-    c_xsw = -(p.C_xow + p.c_w * lift * lift / (2.0 * math.pi * p.b_w))
-    dyn = 0.5 * p.rho * p.S_w * v2
+    c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, arm_chord, d_aw, printed = p._wing_constants
+    alpha = math.asin(w / math.sqrt(v2)) + beta
+    lift = c_zow * alpha
+    c_zsw = -(lift + c_cross * (abs(alpha) * alpha if cross_abs else alpha * alpha))
+    c_xsw = -(c_xow + induced * lift * lift)
+    dyn = half_rho_s * v2
     sb, cb = math.sin(beta), math.cos(beta)
     x_w = dyn * (c_zsw * sb + c_xsw * cb)
     z_w = dyn * (c_zsw * cb - c_xsw * sb)
-    m_w = -z_w * (-0.2 * p.c_w * cb + p.d_aw) + x_w * (0.2 * p.c_w * sb)
-    if p.wing_moment_printed:
+    m_w = -z_w * (d_aw - arm_chord * cb) + x_w * (arm_chord * sb)
+    if printed:
         m_w *= dyn
     return x_w, z_w, m_w
 
@@ -168,20 +218,18 @@ def propeller_force(p: VehicleParams, u: float, w: float, nu: float) -> tuple[fl
     """Propeller force and moment U_cp of Eq. (7): (X_p [N], Z_p [N], M_p [N.m]).
 
     J_p = u / |nu D_p| (Eq. 5); thrust rho |nu| nu D^4 K_T(J), heave force
-    -rho |nu| D^3 w C_n and pitch moment -rho |nu| nu D^5 K_Q(J).
+    -rho |nu| D^3 w C_n and pitch moment -rho |nu| nu D^5 K_Q(J) (zero when
+    ``propeller_pitch_moment=0``), K_T, K_Q the cubic polynomials of Eq. (7).
     """
     if nu == 0.0:
         return 0.0, 0.0, 0.0
-    d = p.D_p
-    j = u / abs(nu * d)
-    rn = p.rho * abs(nu)
-    k_t = p.C_t0 + j * (p.C_t1 + j * (p.C_t2 + j * p.C_t3))
-    x_p = rn * nu * d**4 * k_t
-    z_p = -rn * d**3 * w * p.C_n
-    m_p = 0.0
-    if p.propeller_pitch_moment:
-        k_q = p.C_q0 + j * (p.C_q1 + j * (p.C_q2 + j * p.C_q3))
-        m_p = -rn * nu * d**5 * k_q
+    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
+    abs_nu = abs(nu)
+    j = u / (abs_nu * d)
+    k_t = t0 + j * (t1 + j * (t2 + j * t3))
+    x_p = rho_d4 * abs_nu * nu * k_t
+    z_p = -rho_d3_cn * abs_nu * w
+    m_p = -rho_d5 * abs_nu * nu * (q0 + j * (q1 + j * (q2 + j * q3))) if rho_d5 else 0.0
     return x_p, z_p, m_p
 
 
@@ -191,64 +239,84 @@ def restoring_force(p: VehicleParams, theta_c: float) -> tuple[float, float, flo
     Body-frame components with z down and theta positive nose up:
     (-(W-B) sin(theta), (W-B) cos(theta), -(z_g W - z_b B) sin(theta) - (x_g W - x_b B) cos(theta)).
     """
-    weight = p.m * p.g
-    buoyancy = p.rho * p.g * p.volume
+    net, moment_z, moment_x = p._restoring_constants
     s, c = math.sin(theta_c), math.cos(theta_c)
-    net = weight - buoyancy
-    return (
-        -net * s,
-        net * c,
-        -(p.z_g * weight - p.z_b * buoyancy) * s - (p.x_g * weight - p.x_b * buoyancy) * c,
-    )
+    return -net * s, net * c, -moment_z * s - moment_x * c
 
 
 class VehicleDynamics:
-    """Right-hand side of Eqs. (1)-(2) with M_I^{-1} precomputed.
+    """Right-hand side of Eqs. (1)-(2) with M_I^{-1} and the per-parameter constants precomputed.
 
-    Holds only derived constants of a :class:`VehicleParams`; no state.
+    Holds only derived constants of a :class:`VehicleParams`; no state.  Forces
+    on the body (N, N.m), with s = ``coriolis_sign``:
+
+    * Coriolis ``m q (-s w + x_g q, s u + z_g q, -x_g u - z_g w)`` (Appendix A
+      ``Cr`` for s = +1; s = -1 flips the (u, w) block to Eq. (1) as printed),
+    * drag ``u D_h (u, w, q)``,
+    * wings :func:`wing_force`, propeller :func:`propeller_force`,
+    * gravity and buoyancy, the formula of :func:`restoring_force` (inlined
+      because it reuses sin/cos of theta_c from the kinematics).
     """
 
-    __slots__ = ("params", "_minv")
+    __slots__ = ("params", "_minv", "_drag", "_mass", "_coriolis", "_restoring", "_inertia")
 
     def __init__(self, params: VehicleParams):
         params.validate()
         self.params = params
-        self._minv = tuple(float(v) for v in np.linalg.inv(inertia_matrix(params)).ravel())
+        inertia = inertia_matrix(params)
+        self._inertia = tuple(float(v) for v in inertia.ravel())
+        self._minv = tuple(float(v) for v in np.linalg.inv(inertia).ravel())
+        self._drag = (params.C_xu, params.C_zw, params.C_zq, params.C_mw, params.C_mq)
+        self._mass = (params.m, params.x_g, params.z_g)
+        self._coriolis = params.coriolis_sign * params.m
+        self._restoring = params._restoring_constants
 
-    def derivatives(self, s: tuple, beta: float, nu: float) -> tuple:
-        """Time derivative of the state ``s = (u, w, q, x_c, z_c, theta_c)``."""
+    def _rhs(self, u: float, w: float, q: float, th: float, beta: float, nu: float) -> tuple:
+        """Eqs. (1)-(2) on scalars; x_c and z_c do not enter."""
         p = self.params
-        u, w, q, _x, _z, th = s
         xw, zw, mw = wing_force(p, u, w, beta)
         xp, zp, mp = propeller_force(p, u, w, nu)
-        mq = p.m * q * p.coriolis_sign
-        fx = mq * (-w + p.x_g * q) + u * p.C_xu * u + xw + xp
-        fz = mq * (u + p.z_g * q) + u * (p.C_zw * w + p.C_zq * q) + zw + zp
-        fm = p.m * q * (-p.x_g * u - p.z_g * w) + u * (p.C_mw * w + p.C_mq * q) + mw + mp
-        if p.m * p.g != p.rho * p.g * p.volume or p.x_g or p.z_g or p.x_b or p.z_b:
-            gx, gz, gm = restoring_force(p, th)
-            fx, fz, fm = fx + gx, fz + gz, fm + gm
-        a = self._minv
+        c_xu, c_zw, c_zq, c_mw, c_mq = self._drag
+        m, x_g, z_g = self._mass
+        sm = self._coriolis
+        net, moment_z, moment_x = self._restoring
         st, ct = math.sin(th), math.cos(th)
+        mq = m * q
+        fx = -sm * q * w + mq * x_g * q + u * c_xu * u + xw + xp - net * st
+        fz = sm * q * u + mq * z_g * q + u * (c_zw * w + c_zq * q) + zw + zp + net * ct
+        fm = -mq * (x_g * u + z_g * w) + u * (c_mw * w + c_mq * q) + mw + mp - moment_z * st - moment_x * ct
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = self._minv
         return (
-            a[0] * fx + a[1] * fz + a[2] * fm,
-            a[3] * fx + a[4] * fz + a[5] * fm,
-            a[6] * fx + a[7] * fz + a[8] * fm,
+            a0 * fx + a1 * fz + a2 * fm,
+            a3 * fx + a4 * fz + a5 * fm,
+            a6 * fx + a7 * fz + a8 * fm,
             u * ct + w * st,
             -u * st + w * ct,
             q,
         )
 
+    def derivatives(self, s: tuple, beta: float, nu: float) -> tuple:
+        """Time derivative of the state ``s = (u, w, q, x_c, z_c, theta_c)``."""
+        return self._rhs(s[0], s[1], s[2], s[5], beta, nu)
+
     def rk4_step(self, s: tuple, beta: float, nu: float, dt: float) -> tuple:
         """One classical Runge-Kutta step of length ``dt`` (s), inputs held."""
-        f = self.derivatives
-        k1 = f(s, beta, nu)
+        f = self._rhs
+        u, w, q, x, z, th = s
         h2 = 0.5 * dt
-        k2 = f(tuple(a + h2 * b for a, b in zip(s, k1)), beta, nu)
-        k3 = f(tuple(a + h2 * b for a, b in zip(s, k2)), beta, nu)
-        k4 = f(tuple(a + dt * b for a, b in zip(s, k3)), beta, nu)
+        u1, w1, q1, x1, z1, t1 = f(u, w, q, th, beta, nu)
+        u2, w2, q2, x2, z2, t2 = f(u + h2 * u1, w + h2 * w1, q + h2 * q1, th + h2 * t1, beta, nu)
+        u3, w3, q3, x3, z3, t3 = f(u + h2 * u2, w + h2 * w2, q + h2 * q2, th + h2 * t2, beta, nu)
+        u4, w4, q4, x4, z4, t4 = f(u + dt * u3, w + dt * w3, q + dt * q3, th + dt * t3, beta, nu)
         h6 = dt / 6.0
-        return tuple(a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+        return (
+            u + h6 * (u1 + 2.0 * (u2 + u3) + u4),
+            w + h6 * (w1 + 2.0 * (w2 + w3) + w4),
+            q + h6 * (q1 + 2.0 * (q2 + q3) + q4),
+            x + h6 * (x1 + 2.0 * (x2 + x3) + x4),
+            z + h6 * (z1 + 2.0 * (z2 + z3) + z4),
+            th + h6 * (t1 + 2.0 * (t2 + t3) + t4),
+        )
 
     def integrate(self, s: tuple, beta: float, nu: float, h: float, dt: float) -> tuple:
         """Integrate over a communication step ``h`` with internal steps of ``dt``.
@@ -257,17 +325,23 @@ class VehicleDynamics:
         shorter last step for the remainder, so that any (variable) ``h`` works.
         """
         n = int(h / dt + 1e-9)
+        step = self.rk4_step
         for _ in range(n):
-            s = self.rk4_step(s, beta, nu, dt)
+            s = step(s, beta, nu, dt)
         rest = h - n * dt
         if rest > 1e-12 * max(h, 1.0):
-            s = self.rk4_step(s, beta, nu, rest)
+            s = step(s, beta, nu, rest)
         return s
 
     def kinetic_energy(self, s: tuple) -> float:
         """Kinetic energy 0.5 v^T M_I v (J) of the body velocities v = (u, w, q)."""
-        v = np.array(s[:3])
-        return 0.5 * float(v @ inertia_matrix(self.params) @ v)
+        u, w, q = s[0], s[1], s[2]
+        m = self._inertia
+        return 0.5 * (
+            u * (m[0] * u + m[1] * w + m[2] * q)
+            + w * (m[3] * u + m[4] * w + m[5] * q)
+            + q * (m[6] * u + m[7] * w + m[8] * q)
+        )
 
 
 def surge_force_at_trim(p: VehicleParams, u0: float, nu: float) -> float:
