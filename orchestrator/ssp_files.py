@@ -1,0 +1,393 @@
+"""Reading, validating and packing the SSP: ``SystemStructure.ssd``, SSV parameter sets, the ``.ssp`` archive.
+
+The subset read here is the portable SSP 1.0 one the project writes: one flat
+root system of FMU components, component-to-component connections, parameter
+bindings either on a component (bare parameter names, as libcosim reads them)
+or on the system (names ``<component>.<parameter>``), each from an SSV file
+(``source``, relative to the SSD) or inline ``ParameterValues``, with the
+``prefix`` attribute prepended to the names (SSP 1.0, ``TParameterBindings``).
+
+Every problem with the user's files is raised as :class:`UserError`, one line
+naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from dataclasses import dataclass, field
+
+from lxml import etree
+
+from .errors import UserError
+
+SSD_NAME = "SystemStructure.ssd"
+SSD_SCHEMA = "SystemStructureDescription.xsd"
+SSV_SCHEMA = "SystemStructureParameterValues.xsd"
+NS = {
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+#: FMI type of each Python type of :data:`auv_cosim.parameters.SCHEMAS`.
+FMI_TYPE_OF = {float: "Real", int: "Integer", bool: "Boolean", str: "String"}
+#: The scenario whose values pack_ssp binds in the SSD (the paper's headline figure).
+DEFAULT_SCENARIO = "fig07"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter value as written in an SSV or on the command line (text, not yet converted)."""
+
+    name: str  #: ``<component>.<parameter>`` after resolution
+    type: str | None  #: SSV value element (Real, Integer, Boolean, String); None from the command line
+    value: str
+    origin: str  #: file or option it came from, for messages
+
+
+@dataclass(frozen=True)
+class Connection:
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+
+    def __str__(self) -> str:
+        return f"{self.start_element}.{self.start_connector} -> {self.end_element}.{self.end_connector}"
+
+
+@dataclass
+class Component:
+    name: str
+    source: str  #: FMU path relative to the SSD
+    connectors: dict  #: connector name -> kind (input, output, parameter, ...)
+
+
+@dataclass
+class ParameterSet:
+    name: str
+    description: str
+    path: str
+    parameters: list  #: of :class:`Parameter`, names as written in the file
+
+
+@dataclass
+class SystemDescription:
+    """What the master needs from an SSD."""
+
+    directory: str  #: directory holding the SSD (the SSP root)
+    name: str
+    components: list  #: of :class:`Component`, in document order (the master's order)
+    connections: list  #: of :class:`Connection`
+    bindings: list  #: of :class:`Parameter` with resolved ``<component>.<parameter>`` names
+    binding_sources: set  #: SSV paths (relative to the SSD) bound by the SSD
+    default_set_name: str | None  #: name of the bound parameter sets, if they agree
+    start_time: float = 0.0
+    stop_time: float | None = None
+    step_size: float | None = None  #: OSP FixedStepAlgorithm baseStepSize annotation
+    path: str = field(default="")  #: the SSD file
+
+    def component(self, name: str) -> Component:
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def fmu_path(self, component: Component) -> str:
+        return os.path.normpath(os.path.join(self.directory, component.source))
+
+
+# ---------------------------------------------------------------------------- XML helpers
+
+def _parse_xml(path: str, what: str):
+    try:
+        return etree.parse(path).getroot()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read {what}: {exc}") from None
+    except etree.XMLSyntaxError as exc:
+        raise UserError(f"{path}: {what} is not well-formed XML: {exc}") from None
+
+
+def schema_problems(root, schema_file: str, path: str) -> list[str]:
+    """Problems of an XML tree against one of the SSP 1.0 schemas fmpy ships (empty if valid)."""
+    import fmpy.ssp.ssd as fmpy_ssd
+
+    schema = etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy_ssd.__file__), "schema", schema_file))
+    if schema.validate(root):
+        return []
+    return [f"{path}:{e.line}: {e.message}" for e in schema.error_log]
+
+
+def _check_schema(root, schema_file: str, path: str, what: str) -> None:
+    problems = schema_problems(root, schema_file, path)
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise UserError(f"{what} fails the SSP 1.0 schema: {problems[0]}{more}")
+
+
+def _float_attribute(element, name: str, path: str):
+    raw = element.get(name)
+    if raw is None:
+        return None
+    try:
+        return float(raw)
+    except ValueError:
+        raise UserError(f"{path}: {name}={raw!r} is not a number") from None
+
+
+# ---------------------------------------------------------------------------- SSV
+
+def _parameters_of(set_element, origin: str) -> list:
+    out = []
+    for p in set_element.findall("ssv:Parameters/ssv:Parameter", NS):
+        typed = [child for child in p if isinstance(child.tag, str) and child.tag.startswith("{" + NS["ssv"] + "}")]
+        kinds = [etree.QName(child).localname for child in typed]
+        kinds = [k for k in kinds if k in VALUE_TYPES + ("Enumeration", "Binary")]
+        if len(kinds) != 1 or kinds[0] not in VALUE_TYPES:
+            raise UserError(f"{origin}: parameter {p.get('name')!r} needs one value of type "
+                            + ", ".join("ssv:" + k for k in VALUE_TYPES))
+        value = p.find("ssv:" + kinds[0], NS).get("value")
+        out.append(Parameter(p.get("name"), kinds[0], value, origin))
+    return out
+
+
+def read_parameter_set(path: str) -> ParameterSet:
+    """Read and schema-check one SSV file (fmpy's ``read_ssv`` reads the same subset)."""
+    root = _parse_xml(path, "SSV parameter set")
+    _check_schema(root, SSV_SCHEMA, path, f"parameter set {path}")
+    name = root.get("name") or os.path.splitext(os.path.basename(path))[0]
+    return ParameterSet(name, root.get("description", ""), path, _parameters_of(root, path))
+
+
+# ---------------------------------------------------------------------------- SSD
+
+def _bindings(element, directory: str, ssd_path: str, prefix_of_element: str):
+    """Parameters bound to ``element``: ``(parameters with full names, sources, set names)``."""
+    params, sources, set_names = [], set(), []
+    for b in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        prefix = b.get("prefix", "")
+        source = b.get("source")
+        if source is not None:
+            if b.get("sourceBase", "SSD") != "SSD":
+                raise UserError(f"{ssd_path}: ParameterBinding source {source!r}: only sourceBase=\"SSD\" is supported")
+            path = os.path.join(directory, source)
+            if not os.path.isfile(path):
+                raise UserError(f"{ssd_path}: ParameterBinding source {source!r} does not exist in the SSP")
+            pset = read_parameter_set(path)
+            sources.add(os.path.normpath(source))
+            sets = [(pset.name, pset.parameters)]
+        else:
+            origin = f"{ssd_path} (inline ParameterValues)"
+            sets = [(s.get("name"), _parameters_of(s, origin))
+                    for s in b.findall("ssd:ParameterValues/ssv:ParameterSet", NS)]
+        for set_name, parameters in sets:
+            set_names.append(set_name)
+            for p in parameters:
+                params.append(Parameter(prefix_of_element + prefix + p.name, p.type, p.value, p.origin))
+    return params, sources, set_names
+
+
+def read_ssd(directory: str) -> SystemDescription:
+    """Read and check ``SystemStructure.ssd`` in ``directory`` (an extracted SSP).
+
+    Checks the SSP 1.0 schema, the flat-system subset, component and connector
+    names of every connection, and the bound SSV files.  Variables inside the
+    FMUs are checked by the master (:func:`orchestrator.master.check_connections`).
+    """
+    path = os.path.join(directory, SSD_NAME)
+    root = _parse_xml(path, "system structure description")
+    _check_schema(root, SSD_SCHEMA, path, f"system structure description {path}")
+    system = root.find("ssd:System", NS)
+    if system.find("ssd:Elements/ssd:System", NS) is not None:
+        raise UserError(f"{path}: nested systems are not supported (one flat root system)")
+    components = []
+    for c in system.findall("ssd:Elements/ssd:Component", NS):
+        connectors = {k.get("name"): k.get("kind") for k in c.findall("ssd:Connectors/ssd:Connector", NS)}
+        if c.get("source") is None:
+            raise UserError(f"{path}: component {c.get('name')!r} has no source")
+        components.append(Component(c.get("name"), c.get("source"), connectors))
+    names = [c.name for c in components]
+    if len(set(names)) != len(names):
+        raise UserError(f"{path}: component names are not unique: {', '.join(names)}")
+
+    connections = []
+    by_name = {c.name: c for c in components}
+    for k in system.findall("ssd:Connections/ssd:Connection", NS):
+        conn = Connection(k.get("startElement"), k.get("startConnector"), k.get("endElement"), k.get("endConnector"))
+        for element, connector, kinds in ((conn.start_element, conn.start_connector, ("output", "parameter", "calculatedParameter")),
+                                          (conn.end_element, conn.end_connector, ("input", "parameter"))):
+            if element is None:
+                raise UserError(f"{path}: connection {conn} leaves the system; only component-to-component connections are supported")
+            if element not in by_name:
+                raise UserError(f"{path}: connection {conn}: no component {element!r} (components: {', '.join(names)})")
+            kind = by_name[element].connectors.get(connector)
+            if kind is None:
+                raise UserError(f"{path}: connection {conn}: component {element!r} has no connector {connector!r}")
+            if kind not in kinds:
+                raise UserError(f"{path}: connection {conn}: connector {element}.{connector} is an {kind}, expected {' or '.join(kinds)}")
+        connections.append(conn)
+    ends = [(c.end_element, c.end_connector) for c in connections]
+    for end in set(ends):
+        if ends.count(end) > 1:
+            raise UserError(f"{path}: input {end[0]}.{end[1]} has more than one incoming connection")
+
+    bindings, sources, set_names = _bindings(system, directory, path, "")
+    for c in system.findall("ssd:Elements/ssd:Component", NS):
+        b, s, n = _bindings(c, directory, path, c.get("name") + ".")
+        bindings += b
+        sources |= s
+        set_names += n
+    distinct = sorted(set(n for n in set_names if n))
+    default_set_name = distinct[0] if len(distinct) == 1 else None
+
+    start_time, stop_time, step_size = 0.0, None, None
+    experiment = root.find("ssd:DefaultExperiment", NS)
+    if experiment is not None:
+        start_time = _float_attribute(experiment, "startTime", path) or 0.0
+        stop_time = _float_attribute(experiment, "stopTime", path)
+        algorithm = experiment.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+        if algorithm is not None:
+            step_size = _float_attribute(algorithm, "baseStepSize", path)
+    if start_time != 0.0:
+        raise UserError(f"{path}: DefaultExperiment startTime={start_time}: only 0 is supported")
+    return SystemDescription(directory, root.get("name") or "", components, connections, bindings, sources,
+                             default_set_name, start_time, stop_time, step_size, path)
+
+
+# ---------------------------------------------------------------------------- SSP archive
+
+def open_ssp(ssp_path: str, workdir: str) -> str:
+    """The directory of the SSD: ``ssp_path`` itself if it is a directory, else the archive extracted into ``workdir``."""
+    if os.path.isdir(ssp_path):
+        if not os.path.isfile(os.path.join(ssp_path, SSD_NAME)):
+            raise UserError(f"{ssp_path}: directory has no {SSD_NAME}")
+        return ssp_path
+    if not os.path.exists(ssp_path):
+        raise UserError(f"{ssp_path}: no such SSP file (build it with `auv-cosim build`)")
+    try:
+        with zipfile.ZipFile(ssp_path) as zf:
+            if SSD_NAME not in zf.namelist():
+                raise UserError(f"{ssp_path}: not an SSP: the archive has no {SSD_NAME} at its root")
+            bad = zf.testzip()
+            if bad is not None:
+                raise UserError(f"{ssp_path}: corrupt SSP archive: member {bad!r} fails its CRC check")
+            zf.extractall(workdir)
+    except zipfile.BadZipFile as exc:
+        raise UserError(f"{ssp_path}: not an SSP (zip) archive: {exc}") from None
+    except OSError as exc:
+        raise UserError(f"{ssp_path}: cannot read SSP: {exc}") from None
+    return workdir
+
+
+def scenarios_in(system: SystemDescription) -> dict:
+    """Scenario parameter sets of an SSP: every ``resources/*.ssv`` that the SSD does not bind, by name."""
+    resources = os.path.join(system.directory, "resources")
+    out = {}
+    if os.path.isdir(resources):
+        for fname in sorted(os.listdir(resources)):
+            rel = os.path.normpath(os.path.join("resources", fname))
+            if fname.endswith(".ssv") and rel not in system.binding_sources:
+                pset = read_parameter_set(os.path.join(resources, fname))
+                out[pset.name] = pset
+    return out
+
+
+def scenarios_in_directory(directory: str) -> dict:
+    """Scenario parameter sets of a source directory (``ssp/`` with ``scenarios/``, or a directory of SSV files)."""
+    sub = os.path.join(directory, "scenarios")
+    folder = sub if os.path.isdir(sub) else directory
+    out = {}
+    for fname in sorted(os.listdir(folder)):
+        if fname.endswith(".ssv"):
+            pset = read_parameter_set(os.path.join(folder, fname))
+            out[pset.name] = pset
+    return out
+
+
+def _component_set_xml(name: str, description: str, parameters: list) -> bytes:
+    ssv = NS["ssv"]
+    root = etree.Element(f"{{{ssv}}}ParameterSet", nsmap={"ssv": ssv}, version="1.0", name=name,
+                         description=description)
+    params = etree.SubElement(root, f"{{{ssv}}}Parameters")
+    for p in parameters:
+        element = etree.SubElement(params, f"{{{ssv}}}Parameter", name=p.name)
+        etree.SubElement(element, f"{{{ssv}}}{p.type}", value=p.value)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def component_parameter_sets(scenario_ssv: str, components) -> dict:
+    """Split a scenario SSV (``<component>.<parameter>`` names) into one SSV per component (bare names).
+
+    Returns ``{component: SSV bytes}``; the set name is the scenario's, so
+    libcosim's parameter set of that name (and its default set) is the scenario.
+    """
+    pset = read_parameter_set(scenario_ssv)
+    out = {}
+    for component in components:
+        mine = [Parameter(p.name[len(component) + 1:], p.type, p.value, p.origin)
+                for p in pset.parameters if p.name.startswith(component + ".")]
+        out[component] = _component_set_xml(pset.name, f"{component} parameters of {pset.name}: {pset.description}",
+                                            mine)
+    return out
+
+
+def pack_ssp(out_path: str, ssd_path: str, fmu_paths: dict, ssv_paths, default_scenario: str = DEFAULT_SCENARIO,
+             extra_files: dict | None = None) -> str:
+    """Write an SSP archive: the SSD at the root, FMUs and SSV files under ``resources/``.
+
+    Parameters
+    ----------
+    out_path : str
+        The ``.ssp`` to write (atomically: temp file in the same directory, then ``os.replace``).
+    ssd_path : str
+        ``ssp/SystemStructure.ssd``.
+    fmu_paths : dict
+        ``{component: path of its .fmu}``, stored as the component's ``source``.
+    ssv_paths : iterable of str
+        Scenario SSV files, stored as ``resources/<file name>``.
+    default_scenario : str
+        Scenario split into the per-component sets the SSD binds
+        (``resources/<component>.ssv``, bare names).
+    extra_files : dict, optional
+        ``{archive name: path}`` of further files (e.g. an FMU's
+        ``modelDescription.xml`` and binaries when the SSP is also an FMU).
+    """
+    root = _parse_xml(ssd_path, "system structure description")
+    _check_schema(root, SSD_SCHEMA, ssd_path, f"system structure description {ssd_path}")
+    components = [c.get("name") for c in root.findall("ssd:System/ssd:Elements/ssd:Component", NS)]
+    sources = {c.get("name"): c.get("source") for c in root.findall("ssd:System/ssd:Elements/ssd:Component", NS)}
+    missing = [c for c in components if c not in fmu_paths]
+    if missing:
+        raise UserError(f"pack_ssp: no FMU given for component(s) {', '.join(missing)}")
+    ssv_paths = list(ssv_paths)
+    by_name = {os.path.splitext(os.path.basename(p))[0]: p for p in ssv_paths}
+    if default_scenario not in by_name:
+        raise UserError(f"pack_ssp: default scenario {default_scenario!r} is not among the SSV files")
+    component_sets = component_parameter_sets(by_name[default_scenario], components)
+    bound = {os.path.normpath(b.get("source")): b for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
+             if b.get("source")}
+    out_dir = os.path.dirname(os.path.abspath(out_path))
+    os.makedirs(out_dir, exist_ok=True)
+    tmp = out_path + ".tmp"
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(ssd_path, SSD_NAME)
+            for component in components:
+                zf.write(fmu_paths[component], sources[component])
+                name = os.path.normpath(f"resources/{component}.ssv")
+                if name in bound:
+                    zf.writestr(name, component_sets[component])
+            for p in ssv_paths:
+                arcname = "resources/" + os.path.basename(p)
+                if os.path.normpath(arcname) in bound:
+                    raise UserError(f"pack_ssp: scenario file {p} collides with the bound set {arcname}")
+                zf.write(p, arcname)
+            for arcname, p in (extra_files or {}).items():
+                zf.write(p, arcname)
+        os.replace(tmp, out_path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return out_path
