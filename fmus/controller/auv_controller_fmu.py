@@ -1,0 +1,54 @@
+"""controller.fmu: LQ wing law beta = sat(K x_hat) (Eqs. 20-22) and the PI speed loop on nu.
+
+A thin adapter over :class:`auv_cosim.controller.Controller` built by
+:func:`auv_cosim.parameters.make_controller`.  ``output_feedback = 0``: state
+feedback from an estimator's x_hat inputs; ``output_feedback = 1``: an
+internal estimator (same code as estimator.fmu) driven by the measured
+altitude deviation, so this FMU closes the loop on its own.
+"""
+
+import numpy as np
+from auv_fmu_adapter import ComponentSlave
+
+from auv_cosim.parameters import make_controller
+
+_STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
+
+
+class AuvController(ComponentSlave):
+    """LQG/LTR (or FW-LQG) wing-angle controller with a surge-speed loop."""
+
+    component = "controller"
+    description = "AUV bottom following: LQG/LTR wing law beta = sat(K x_hat) (Eqs. 20-22) and speed loop"
+    inputs = (
+        ("w_hat", "m/s", "estimated heave speed (state feedback)", 0.0),
+        ("q_hat", "rad/s", "estimated pitch rate (state feedback)", 0.0),
+        ("theta_hat", "rad", "estimated pitch relative to the floor (state feedback)", 0.0),
+        ("k_hat", "m", "estimated altitude deviation (state feedback)", 0.0),
+        ("x_f_hat", "1", "estimated disturbance-model state (state feedback)", 0.0),
+        ("altitude_deviation", "m", "measured altitude deviation y - y_d (output feedback)", 0.0),
+        ("u", "m/s", "measured surge speed", 2.0),
+    )
+    outputs = (
+        ("beta", "rad", "wing angle command, saturated at beta_max", 0.0),
+        ("nu", "rev/s", "propeller rate command", 0.0),
+        ("beta_unsaturated", "rad", "wing angle K x_hat before saturation", 0.0),
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x_hat = np.zeros(5)
+
+    @classmethod
+    def build(cls, parameters):
+        return make_controller(parameters)
+
+    def advance(self, step_size):
+        values, x_hat = self.values, self.x_hat
+        for i, name in enumerate(_STATE_INPUTS):
+            x_hat[i] = values[name]
+        self.model.step(step_size, values["u"], x_hat=x_hat, y=values["altitude_deviation"])
+
+    @classmethod
+    def read_outputs(cls, controller, parameters):
+        return {"beta": controller.beta, "nu": controller.nu, "beta_unsaturated": controller.beta_unsaturated}

@@ -1,0 +1,51 @@
+"""estimator.fmu: sampled Kalman filter / paper EKF / full EKF of x = (w, q, theta, k, x_f) (Eqs. 19, 23-28).
+
+A thin adapter over :class:`auv_cosim.estimation.StateEstimator` built by
+:func:`auv_cosim.parameters.make_estimator`: each step predicts over the
+communication step with the applied beta held and updates with the measured
+altitude deviation at the end of the step.
+"""
+
+from auv_fmu_adapter import ComponentSlave
+
+from auv_cosim.parameters import make_estimator
+
+
+class AuvEstimator(ComponentSlave):
+    """State estimator of the linearised AUV model (linear KF, paper EKF or full EKF)."""
+
+    component = "estimator"
+    description = "AUV bottom following: state estimator x_hat = (w, q, theta, k, x_f) (Eqs. 19, 23-28)"
+    inputs = (
+        ("altitude_deviation", "m", "measured altitude deviation y - y_d", 0.0),
+        ("beta", "rad", "wing angle beta applied over the step", 0.0),
+    )
+    outputs = (
+        ("w_hat", "m/s", "estimated heave speed", 0.0),
+        ("q_hat", "rad/s", "estimated pitch rate", 0.0),
+        ("theta_hat", "rad", "estimated pitch relative to the floor", 0.0),
+        ("k_hat", "m", "estimated altitude deviation", 0.0),
+        ("x_f_hat", "1", "estimated disturbance-model state", 0.0),
+        ("f_hat", "rad/s", "estimated disturbance f_hat = C_f x_f_hat", 0.0),
+        ("innovation", "m", "measurement minus predicted k of the last update", 0.0),
+    )
+
+    @classmethod
+    def build(cls, parameters):
+        return make_estimator(parameters)
+
+    def advance(self, step_size):
+        self.model.step(step_size, self.values["beta"], self.values["altitude_deviation"])
+
+    @classmethod
+    def read_outputs(cls, estimator, parameters):
+        w, q, theta, k, x_f = estimator.x_hat
+        return {
+            "w_hat": float(w),
+            "q_hat": float(q),
+            "theta_hat": float(theta),
+            "k_hat": float(k),
+            "x_f_hat": float(x_f),
+            "f_hat": estimator.f_hat,
+            "innovation": float(estimator.innovation),
+        }
