@@ -17,12 +17,22 @@ the step (the newest sample, so the loop gains no extra delay):
   Jacobian of the same nonlinear model at each step and the gain recomputed.
 
 The LQ gain K is the same for all three (Section 6.2).
+
+Robustness to altimeter faults (docs/faults.md): a step with ``valid=False``
+(no new return) only predicts; an innovation e with e^2 / S above the gate
+(chi-square with one degree of freedom, S = C P_prior C^T + R_d) is rejected
+and the step only predicts.  The fixed-gain modes track the prior variance of
+k for the gate during missed updates (P <- Phi P Phi^T + Q_d from the
+steady-state posterior), so that S widens over a dropout; the full EKF has
+its own P.  After ``max_consecutive_rejections`` rejections in a row the next
+sample is accepted whatever its innovation, so that a lost estimator
+re-acquires instead of rejecting for ever.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -66,6 +76,7 @@ class SampledFilter:
     R_d: float  #: discrete measurement-noise variance R_o / h
     L: np.ndarray  #: steady-state gain (current-estimator form), 5-vector
     P_prior: np.ndarray  #: steady-state prediction covariance
+    S: float  #: steady-state innovation variance C P_prior C^T + R_d (m^2)
 
 
 def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) -> SampledFilter:
@@ -79,7 +90,30 @@ def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) ->
     p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
     s = float((C @ p_prior @ C.T)[0, 0]) + r_d
     L = (p_prior @ C.T).ravel() / s
-    return SampledFilter(h=h, Phi=phi, Gamma=gamma.ravel(), Q_d=q_d, R_d=r_d, L=L, P_prior=p_prior)
+    return SampledFilter(h=h, Phi=phi, Gamma=gamma.ravel(), Q_d=q_d, R_d=r_d, L=L, P_prior=p_prior, S=s)
+
+
+def _g(default, unit, description):
+    return field(default=default, metadata={"unit": unit, "description": description})
+
+
+@dataclass(frozen=True)
+class GatingParams:
+    """Innovation gate of the estimator (docs/faults.md)."""
+
+    innovation_gate: float = _g(
+        25.0, "1", "reject a sample when innovation^2 / S exceeds this (chi-square, 1 dof; 25 = 5 sigma); 0: no gate")
+    max_consecutive_rejections: int = _g(
+        20, "1", "after this many rejections in a row the next sample is accepted (re-acquisition)")
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid gating parameter."""
+        if not (isinstance(self.innovation_gate, (int, float)) and math.isfinite(self.innovation_gate)
+                and self.innovation_gate >= 0.0):
+            raise ValueError(f"estimator parameter innovation_gate={self.innovation_gate!r} must be >= 0 (0: off)")
+        if not (isinstance(self.max_consecutive_rejections, int) and self.max_consecutive_rejections >= 1):
+            raise ValueError(f"estimator parameter max_consecutive_rejections={self.max_consecutive_rejections!r}"
+                             " must be an integer >= 1")
 
 
 class NonlinearEstimatorModel:
@@ -144,24 +178,40 @@ class NonlinearEstimatorModel:
 class StateEstimator:
     """Discrete-time estimator of x = (w, q, theta, k, x_f) in one of :data:`ESTIMATOR_MODES`.
 
-    The whole hidden state is ``(x_hat, P)``, see :meth:`get_state`.
+    Outputs after each :meth:`step`: ``x_hat``, ``innovation`` (m, of the last
+    valid sample, 0 when there was none), ``normalised_innovation``
+    (innovation / sqrt(S)), ``rejected_count`` (samples rejected by the gate)
+    and ``invalid_count`` (steps without a valid sample).  The whole hidden
+    state is listed in :meth:`get_state`.
     """
 
     #: RK4 substeps per communication step for the EKF prediction.
     SUBSTEPS = 2
 
-    def __init__(self, vehicle: VehicleParams, model: LinearModel, Q_o: np.ndarray, R_o: float, mode: str = "linear"):
+    def __init__(self, vehicle: VehicleParams, model: LinearModel, Q_o: np.ndarray, R_o: float, mode: str = "linear",
+                 gating: GatingParams | None = None):
         if mode not in ESTIMATOR_MODES:
             raise ValueError(f"estimator mode {mode!r} is not one of {', '.join(ESTIMATOR_MODES)}")
+        gating = gating or GatingParams()
+        gating.validate()
         self.mode = mode
         self.model = model
         self.Q_o = Q_o
         self.R_o = R_o
+        self.gate = float(gating.innovation_gate)
+        self.max_consecutive_rejections = int(gating.max_consecutive_rejections)
         self.nonlinear = NonlinearEstimatorModel(vehicle, model)
         self._filters: dict[float, SampledFilter] = {}
         self.x_hat = np.zeros(5)
         self.P: np.ndarray | None = None
         self.innovation = 0.0
+        self.normalised_innovation = 0.0
+        self.rejected_count = 0
+        self.invalid_count = 0
+        self.consecutive_rejections = 0
+        # Fixed-gain modes: covariance after missed updates, for the gate only
+        # (None: the steady state of the sampled filter holds).
+        self._p_missed: np.ndarray | None = None
 
     def filter_for(self, h: float) -> SampledFilter:
         """The sampled filter for step ``h``, computed once per distinct step."""
@@ -171,34 +221,80 @@ class StateEstimator:
             filt = self._filters[key] = sampled_filter(self.model, self.Q_o, self.R_o, h)
         return filt
 
-    def step(self, h: float, beta: float, y: float) -> np.ndarray:
-        """Advance one step: predict over ``h`` with ``beta`` held, update with ``y`` at the end."""
+    def step(self, h: float, beta: float, y: float, valid: bool = True) -> np.ndarray:
+        """Advance one step: predict over ``h`` with ``beta`` held, update with ``y`` at the end.
+
+        Parameters
+        ----------
+        h : communication step (s)
+        beta : wing angle applied over the step (rad)
+        y : measured altitude deviation at the end of the step (m)
+        valid : False when there is no new valid altimeter sample: predict only
+
+        Raises ``ValueError`` for a non-finite ``beta`` or (valid) ``y``.
+        """
+        if not (math.isfinite(beta) and (math.isfinite(y) or not valid)):
+            raise ValueError(f"estimator input not finite: beta={beta!r}, altitude_deviation={y!r}")
         filt = self.filter_for(h)
         if self.mode == "linear":
             prior = filt.Phi @ self.x_hat + filt.Gamma * beta
-            gain = filt.L
         else:
             prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
-            gain = filt.L
+        if self.mode == "full_ekf":
+            p_prior = self._full_ekf_prior(filt, beta, h)
+            s = p_prior[3, 3] + filt.R_d
+        elif self._p_missed is None:
+            p_prior, s = None, filt.S
+        else:
+            p_prior = filt.Phi @ self._p_missed @ filt.Phi.T + filt.Q_d
+            s = p_prior[3, 3] + filt.R_d
+
+        accept = False
+        if not valid:
+            self.invalid_count += 1
+            self.innovation = 0.0
+            self.normalised_innovation = 0.0
+        else:
+            self.innovation = y - prior[3]
+            self.normalised_innovation = self.innovation / math.sqrt(s)
+            e2 = self.innovation * self.innovation
+            if self.gate > 0.0 and e2 > self.gate * s and self.consecutive_rejections < self.max_consecutive_rejections:
+                self.rejected_count += 1
+                self.consecutive_rejections += 1
+            else:
+                accept = True
+                self.consecutive_rejections = 0
+
+        if accept:
             if self.mode == "full_ekf":
-                gain = self._full_ekf_covariance(filt, beta, h)
-        self.innovation = y - prior[3]
-        self.x_hat = prior + gain * self.innovation
+                gain = self._full_ekf_update(p_prior, s, filt.R_d)
+            else:
+                gain = filt.L
+                self._p_missed = None
+            self.x_hat = prior + gain * self.innovation
+        else:
+            if self.mode == "full_ekf":
+                self.P = 0.5 * (p_prior + p_prior.T)
+            else:
+                self._p_missed = filt.P_prior if p_prior is None else p_prior
+            self.x_hat = prior
         return self.x_hat
 
-    def _full_ekf_covariance(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:
+    def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:
+        """P_prior = Phi P Phi^T + Q_d with Phi the 3rd-order series of e^{F h}, F the Jacobian at x_hat."""
         if self.P is None:
             self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
         F = self.nonlinear.jacobian(self.x_hat, beta)
         Fh = F * h
         phi = np.eye(5) + Fh @ (np.eye(5) + Fh @ (np.eye(5) / 2.0 + Fh / 6.0))
-        p_prior = phi @ self.P @ phi.T + filt.Q_d
-        s = p_prior[3, 3] + filt.R_d
+        return phi @ self.P @ phi.T + filt.Q_d
+
+    def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
+        """Gain P_prior C^T / S and the Joseph-form posterior (keeps P symmetric positive definite)."""
         gain = p_prior[:, 3] / s
-        # Joseph form keeps P symmetric positive definite.
         ikc = np.eye(5)
         ikc[:, 3] -= gain
-        p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * filt.R_d
+        p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * r_d
         self.P = 0.5 * (p_post + p_post.T)
         return gain
 
@@ -209,10 +305,13 @@ class StateEstimator:
 
     def get_state(self) -> tuple:
         """Copy of the whole hidden state (for fmi2GetFMUstate)."""
-        return (self.x_hat.copy(), None if self.P is None else self.P.copy(), self.innovation)
+        return (self.x_hat.copy(), None if self.P is None else self.P.copy(), self.innovation,
+                self.normalised_innovation, self.rejected_count, self.invalid_count, self.consecutive_rejections,
+                None if self._p_missed is None else self._p_missed.copy())
 
     def set_state(self, state: tuple) -> None:
-        x_hat, P, innovation = state
+        (x_hat, P, self.innovation, self.normalised_innovation, self.rejected_count, self.invalid_count,
+         self.consecutive_rejections, p_missed) = state
         self.x_hat = x_hat.copy()
         self.P = None if P is None else P.copy()
-        self.innovation = innovation
+        self._p_missed = None if p_missed is None else p_missed.copy()

@@ -2,8 +2,9 @@
 
 :class:`Plant` is what ``plant.fmu`` and the in-process reference run both
 step: it holds the vehicle state, the last closest floor point (the warm start
-of the altimeter search) and the noise generator, and integrates Eqs. (1)-(2)
-with RK4 on a fixed internal step independent of the communication step.
+of the altimeter search), the noise generator and the altimeter fault state
+(:mod:`auv_cosim.faults`), and integrates Eqs. (1)-(2) with RK4 on a fixed
+internal step independent of the communication step.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .altimeter import altimeter_reading
+from .faults import AltimeterFaultConfig, AltimeterFaults
 from .seabed import make_profile
 from .vehicle import VehicleDynamics, VehicleParams, saturate
 
@@ -23,8 +25,8 @@ def _c(default, unit, description):
 
 
 @dataclass(frozen=True)
-class PlantConfig:
-    """Initial condition, floor, altimeter and integration settings of the plant."""
+class _PlantCoreConfig:
+    """Initial condition, floor, altimeter noise and integration settings."""
 
     u0: float = _c(2.0, "m/s", "initial surge speed u(0)")
     theta_c0: float = _c(0.0, "rad", "initial pitch angle theta_c(0)")
@@ -46,6 +48,17 @@ class PlantConfig:
     rough_wavelength: float = _c(50.0, "m", "random: shortest wavelength of the rough floor")
     rough_seed: int = _c(0, "1", "random: seed of the rough floor")
 
+
+@dataclass(frozen=True)
+class PlantConfig(AltimeterFaultConfig, _PlantCoreConfig):
+    """Initial condition, floor, altimeter and integration settings of the plant.
+
+    The fields of :class:`_PlantCoreConfig` come first, then the altimeter
+    fault fields of :class:`~auv_cosim.faults.AltimeterFaultConfig`
+    (dataclass fields follow the reversed MRO), so the flat plant schema keeps
+    its order and gains the fault parameters at its end.
+    """
+
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid plant parameter."""
         for f in fields(self):
@@ -57,6 +70,10 @@ class PlantConfig:
                 raise ValueError(f"plant parameter {name}={getattr(self, name)!r} must be > 0")
         if self.noise_std < 0.0:
             raise ValueError(f"plant parameter noise_std={self.noise_std!r} must be >= 0")
+        for name in ("seed", "rough_seed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"plant parameter {name}={getattr(self, name)!r} must be >= 0")
+        self.validate_faults()
 
     def profile(self):
         """The seabed profile this configuration describes."""
@@ -82,8 +99,10 @@ class Plant:
 
     Output attributes after construction and after each step: ``u, w, q,
     x_c, z_c, theta_c`` (true state), ``altitude`` (true y, m),
-    ``altitude_deviation`` (measured y - y_d, what the controller sees),
-    ``theta`` (= theta_c - theta*), ``theta_star``, ``f``, ``floor_z``.
+    ``altitude_deviation`` (measured y - y_d, what the controller sees; held
+    from the last valid return when there is no new one), ``altitude_valid``
+    (1.0: a new valid return at this point, 0.0: none), ``theta``
+    (= theta_c - theta*), ``theta_star``, ``f``, ``floor_z``.
     """
 
     def __init__(self, vehicle: VehicleParams, config: PlantConfig):
@@ -93,10 +112,14 @@ class Plant:
         self.dynamics = VehicleDynamics(vehicle)
         self.profile = config.profile()
         self.rng = np.random.default_rng(int(config.seed))
+        self.faults = AltimeterFaults(config)
         self.time = 0.0
         self.closest_x: float | None = None
         self.state = self._initial_state()
+        self.altitude_deviation = 0.0
+        self.altitude_valid = 0.0
         self._observe()
+        self._measure()
 
     def _initial_state(self) -> tuple:
         """Vehicle at x = 0, placed at altitude y_d + altitude_offset above the floor."""
@@ -118,6 +141,7 @@ class Plant:
         return (cfg.u0, 0.0, 0.0, 0.0, float(z_c), cfg.theta_c0)
 
     def _observe(self) -> None:
+        """Exact geometry outputs of the current state (no noise, no faults)."""
         u, w, q, x_c, z_c, th = self.state
         st, ct = math.sin(th), math.cos(th)
         reading = altimeter_reading(self.profile, x_c, z_c, u * ct + w * st, -u * st + w * ct, self.closest_x)
@@ -127,9 +151,22 @@ class Plant:
         self.f = reading.f
         self.floor_z = reading.floor_z
         self.theta = th - reading.theta_star
-        noise = self.config.noise_std * self.rng.standard_normal() if self.config.noise_std > 0.0 else 0.0
-        self.altitude_deviation = reading.altitude + noise - self.config.y_d
         self.u, self.w, self.q, self.x_c, self.z_c, self.theta_c = self.state
+
+    def _measure(self) -> None:
+        """The altimeter return at this communication point: noise, then faults (docs/faults.md)."""
+        faults = self.faults
+        if not faults.is_sample_instant(self.time):
+            self.altitude_valid = 0.0  # sample and hold: no new return between sample instants
+            return
+        cfg = self.config
+        noise = cfg.noise_std * self.rng.standard_normal() if cfg.noise_std > 0.0 else 0.0
+        valid, measured = faults.corrupt(self.time, self.altitude, self.altitude + noise)
+        if valid:
+            self.altitude_deviation = measured - cfg.y_d
+            self.altitude_valid = 1.0
+        else:
+            self.altitude_valid = 0.0
 
     def step(self, h: float, beta: float, nu: float) -> None:
         """Integrate over one communication step ``h`` (s) with beta (rad) and nu (rev/s) held."""
@@ -138,17 +175,19 @@ class Plant:
         beta = saturate(beta, self.vehicle.beta_max)
         self.state = self.dynamics.integrate(self.state, beta, nu, h, self.config.internal_step)
         self.time += h
+        self.faults.advance(self.time, h)
         self._observe()
+        self._measure()
 
     def get_state(self) -> tuple:
-        """Copy of the whole hidden state (vehicle state, warm start, RNG, outputs)."""
-        return (self.state, self.closest_x, self.time, self.rng.bit_generator.state, self.altitude_deviation)
+        """Copy of the whole hidden state (vehicle state, warm start, RNGs, fault state, measurement)."""
+        return (self.state, self.closest_x, self.time, self.rng.bit_generator.state, self.altitude_deviation,
+                self.altitude_valid, self.faults.get_state())
 
     def set_state(self, saved: tuple) -> None:
-        self.state, self.closest_x, self.time, rng_state, deviation = saved
+        (self.state, self.closest_x, self.time, rng_state, self.altitude_deviation, self.altitude_valid,
+         fault_state) = saved
         self.rng.bit_generator.state = rng_state
-        # Recompute the geometric outputs; the noise drawn there is undone by
-        # restoring the generator, and the saved measurement is put back.
+        self.faults.set_state(fault_state)
+        # The geometry is a function of the state; the measurement is restored as saved.
         self._observe()
-        self.rng.bit_generator.state = rng_state
-        self.altitude_deviation = deviation
