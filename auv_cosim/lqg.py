@@ -253,7 +253,9 @@ def loop_margins(plant, controller, omega: np.ndarray | None = None) -> LoopMarg
 
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
     L = loop_transfer(plant, controller)
-    gm, pm, _sm, w_pc, w_gc, _w_sm = (np.atleast_1d(np.asarray(v, dtype=float)) for v in control.stability_margins(L, returnall=True))
+    with np.errstate(over="ignore"):  # polynomial evaluation of high-order loops may overflow far out
+        raw = control.stability_margins(L, returnall=True)
+    gm, pm, _sm, w_pc, w_gc, _w_sm = (np.atleast_1d(np.asarray(v, dtype=float)) for v in raw)
     valid = np.isfinite(gm) & (gm > 0.0) & (w_pc > 0.0)
     gm, w_pc = gm[valid], w_pc[valid]
     upper, lower = gm > 1.0, gm < 1.0
