@@ -11,12 +11,18 @@ nu_k held; the estimator then predicts over the same step with beta_k and
 updates with the measurement at t_k+1; the controller computes
 beta_k+1 = sat(K x_hat_k+1) and nu_k+1 from u at t_k+1.  The only sample of
 delay is the zero-order hold on beta itself.
+
+Each recorded row is checked (:mod:`auv_cosim.faults`): a NaN or Inf stops
+the run naming the component and variable; a true altitude <= 0 stops it as a
+collision.  Both raise a :class:`~auv_cosim.faults.RunStopped` after the row
+of that instant; :func:`run_reference` attaches the results so far to it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .faults import RunStopped, check_collision, check_finite
 from .parameters import make_controller, make_estimator, make_plant
 
 #: Recorded signals: (column, unit, description); the CSV and the master use these names.
@@ -48,6 +54,12 @@ SIGNAL_NAMES = tuple(name for name, _u, _d in SIGNALS)
 PLANT_SIGNALS = ("x_c", "z_c", "floor_z", "altitude", "altitude_deviation", "u", "w", "q", "theta_c", "theta",
                  "theta_star", "f")
 
+#: Component that computes each column of a row, for the divergence message.
+_ROW_NAMES = ("time",) + SIGNAL_NAMES
+_ROW_OWNER = {name: ("plant" if name in PLANT_SIGNALS or name == "altitude_error" else
+                     "controller" if name in ("beta", "nu") else
+                     "estimator" if name.endswith("_hat") else "master") for name in _ROW_NAMES}
+
 
 def step_count(stop_time: float, step: float) -> int:
     """Number of whole communication steps in ``stop_time`` (integer step counting)."""
@@ -58,8 +70,13 @@ def step_count(stop_time: float, step: float) -> int:
 
 
 def iterate_reference(plant_values: dict, estimator_values: dict, controller_values: dict,
-                      stop_time: float, step: float):
-    """Yield one row (tuple in :data:`SIGNALS` order, time first) per communication point."""
+                      stop_time: float, step: float, stop_at_collision: bool = True):
+    """Yield one row (tuple in :data:`SIGNALS` order, time first) per communication point.
+
+    Raises :class:`~auv_cosim.faults.NonFiniteSignal` or (unless
+    ``stop_at_collision`` is False) :class:`~auv_cosim.faults.CollisionDetected`
+    after yielding the row where it happened.
+    """
     plant = make_plant(plant_values)
     estimator = make_estimator(estimator_values)
     controller = make_controller(controller_values)
@@ -74,17 +91,40 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
                 p.u, p.w, p.q, p.theta_c, p.theta, p.theta_star, p.f,
                 x[0], x[1], x[2], x[3], x[4], estimator.f_hat)
 
-    yield row(0.0)
+    def checked(r):
+        yield r
+        check_finite(_ROW_OWNER, _ROW_NAMES, r, r[0])
+        if stop_at_collision:
+            check_collision(r[0], plant.x_c, plant.altitude)
+
+    yield from checked(row(0.0))
     for k in range(n):
         plant.step(step, beta, nu)
-        x_hat = estimator.step(step, beta, plant.altitude_deviation)
-        beta, nu = controller.step(step, plant.u, x_hat=x_hat, y=plant.altitude_deviation)
-        yield row((k + 1) * step)
+        valid = plant.altitude_valid
+        x_hat = estimator.step(step, beta, plant.altitude_deviation, valid)
+        beta, nu = controller.step(step, plant.u, x_hat=x_hat, y=plant.altitude_deviation, valid=valid)
+        yield from checked(row((k + 1) * step))
 
 
 def run_reference(plant_values: dict, estimator_values: dict, controller_values: dict,
-                  stop_time: float, step: float) -> dict:
-    """Run the in-process closed loop; returns ``{"time": array, signal: array, ...}``."""
-    rows = np.array(list(iterate_reference(plant_values, estimator_values, controller_values, stop_time, step)))
-    names = ("time",) + SIGNAL_NAMES
-    return {name: rows[:, i] for i, name in enumerate(names)}
+                  stop_time: float, step: float, stop_at_collision: bool = True) -> dict:
+    """Run the in-process closed loop; returns ``{"time": array, signal: array, ...}``.
+
+    A :class:`~auv_cosim.faults.RunStopped` (collision, NaN/Inf) is re-raised
+    with ``.results`` holding the same dict up to and including the row where
+    it happened.
+    """
+    rows = []
+    try:
+        for r in iterate_reference(plant_values, estimator_values, controller_values, stop_time, step,
+                                   stop_at_collision):
+            rows.append(r)
+    except RunStopped as exc:
+        exc.results = _columns(rows)
+        raise
+    return _columns(rows)
+
+
+def _columns(rows: list) -> dict:
+    table = np.array(rows, dtype=float).reshape(len(rows), len(_ROW_NAMES))
+    return {name: table[:, i] for i, name in enumerate(_ROW_NAMES)}

@@ -81,6 +81,7 @@ class Controller:
         kind: str = "lqg_ltr",
         speed_loop: SpeedLoopParams | None = None,
         weights=None,
+        gating=None,
     ):
         if kind not in CONTROLLER_KINDS:
             raise ValueError(f"controller kind {kind!r} is not one of {', '.join(CONTROLLER_KINDS)}")
@@ -99,7 +100,7 @@ class Controller:
             self.fw = FwLqgController(fw_lqg_design(vehicle, design, weights))
         elif self.output_feedback:
             self.estimator = StateEstimator(
-                model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode
+                model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode, gating
             )
         self.K = self.design.K.ravel().copy()
         self.speed = SpeedLoop(vehicle, design.u0, speed_loop or SpeedLoopParams())
@@ -116,19 +117,21 @@ class Controller:
         self.beta = saturate(self.beta_unsaturated, self.beta_max)
         return self.beta
 
-    def step(self, h: float, u: float, x_hat: np.ndarray | None = None, y: float | None = None) -> tuple[float, float]:
+    def step(self, h: float, u: float, x_hat: np.ndarray | None = None, y: float | None = None,
+             valid: bool = True) -> tuple[float, float]:
         """One controller step; returns (beta [rad], nu [rev/s]).
 
         In state-feedback mode pass ``x_hat``; in output-feedback mode pass the
         measured altitude deviation ``y`` (m); the internal estimator is fed the
-        beta applied over the step just ended.
+        beta applied over the step just ended; ``valid`` False (no new valid
+        altimeter sample) makes it predict without updating.
         """
         if self.fw is not None:
             self.beta_unsaturated = self.fw.step(h, y)
             self.beta = saturate(self.beta_unsaturated, self.beta_max)
         else:
             if self.estimator is not None:
-                x_hat = self.estimator.step(h, self.beta, y)
+                x_hat = self.estimator.step(h, self.beta, y, valid)
             self.wing_angle(x_hat)
         self.speed.step(h, u)
         return self.beta, self.speed.nu

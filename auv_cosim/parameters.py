@@ -13,7 +13,7 @@ import math
 from dataclasses import fields
 
 from .controller import CONTROLLER_KINDS, Controller, SpeedLoopParams
-from .estimation import ESTIMATOR_MODES, StateEstimator
+from .estimation import ESTIMATOR_MODES, GatingParams, StateEstimator
 from .fwlqg import FrequencyWeights
 from .lqg import DesignParams, lqg_ltr_design
 from .plant import Plant, PlantConfig
@@ -32,6 +32,7 @@ PLANT_SCHEMA = VEHICLE_SCHEMA + _schema(PlantConfig)
 DESIGN_SCHEMA = _schema(DesignParams)
 ESTIMATOR_SCHEMA = (
     [("mode", str, "linear", "", "estimator: " + ", ".join(ESTIMATOR_MODES))] + DESIGN_SCHEMA + VEHICLE_SCHEMA
+    + _schema(GatingParams)
 )
 CONTROLLER_SCHEMA = (
     [
@@ -44,6 +45,7 @@ CONTROLLER_SCHEMA = (
     + _schema(SpeedLoopParams)
     + _schema(FrequencyWeights)
     + VEHICLE_SCHEMA
+    + _schema(GatingParams)
 )
 
 SCHEMAS = {"plant": PLANT_SCHEMA, "estimator": ESTIMATOR_SCHEMA, "controller": CONTROLLER_SCHEMA}
@@ -99,7 +101,7 @@ def make_estimator(values: dict) -> StateEstimator:
     design_params = _pick(DesignParams, v)
     design = lqg_ltr_design(vehicle, design_params)
     model_vehicle = vehicle.with_scaled_hydrodynamics(design_params.hydro_scale)
-    return StateEstimator(model_vehicle, design.model, design.Q_o, design.R_o, v["mode"])
+    return StateEstimator(model_vehicle, design.model, design.Q_o, design.R_o, v["mode"], _pick(GatingParams, v))
 
 
 def make_controller(values: dict) -> Controller:
@@ -116,4 +118,5 @@ def make_controller(values: dict) -> Controller:
         kind=v["kind"],
         speed_loop=_pick(SpeedLoopParams, v),
         weights=_pick(FrequencyWeights, v),
+        gating=_pick(GatingParams, v),
     )
