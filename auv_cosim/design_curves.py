@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,8 +115,8 @@ def plot_curves(curves: DesignCurves, path: str | os.PathLike, title: str | None
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     suffix = os.path.splitext(path)[1] or ".png"
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=suffix)
-    os.close(fd)
+    # A plain open (not mkstemp) so the file gets the usual umask permissions.
+    tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}{suffix}")
     try:
         fig.savefig(tmp, format=suffix.lstrip("."))
         os.replace(tmp, path)
