@@ -1,0 +1,85 @@
+"""``auv-cosim simulate``: run the closed loop of an SSP with the project's master (fmpy-like options).
+
+Examples::
+
+    auv-cosim simulate build/system.ssp
+    auv-cosim simulate build/system.ssp --scenario fig08 --stop-time 50 --plot build/fig08.png
+    auv-cosim simulate --start-values plant.slope 0.3 controller.R_c 10 --output-file out.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import UserError
+
+DEFAULT_SSP = "build/system.ssp"
+DEFAULT_OUTPUT = "build/results/{scenario}.csv"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("simulate", help="run the closed loop of an SSP (Gauss-Seidel master over the FMUs)",
+                              description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("ssp", nargs="?", default=DEFAULT_SSP, metavar="SSP",
+                   help=f".ssp archive or extracted directory (default {DEFAULT_SSP})")
+    p.add_argument("--scenario", default=None, metavar="NAME",
+                   help="scenario parameter set in the SSP (default: the SSD's bound set, fig07); see `auv-cosim scenarios`")
+    p.add_argument("--stop-time", type=float, default=None, help="stop time in s (default: the SSD's, 100)")
+    p.add_argument("--step-size", type=float, default=None, help="communication step in s (default: the SSD's, 0.05)")
+    p.add_argument("--output-interval", type=float, default=None,
+                   help="interval of the recorded rows in s, a whole number of steps (default: the step size)")
+    p.add_argument("--start-values", nargs="+", default=[], metavar="NAME VALUE",
+                   help="parameter overrides as pairs <component>.<parameter> VALUE, e.g. plant.slope 0.3")
+    p.add_argument("--output-file", default=None,
+                   help="CSV of the recorded signals (default build/results/<scenario>.csv)")
+    p.add_argument("--plot", default=None, metavar="FILE", help="write the eight charts of the run to FILE (.png, .pdf, .svg)")
+    p.add_argument("--monolithic", action="store_true",
+                   help="run the in-process reference loop (same parameters, no FMI) instead of the FMUs")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def start_value_pairs(tokens: list[str]) -> list[tuple[str, str]]:
+    if len(tokens) % 2:
+        raise UserError(f"--start-values takes NAME VALUE pairs; {tokens[-1]!r} has no value")
+    return list(zip(tokens[0::2], tokens[1::2]))
+
+
+def summary_lines(result) -> list[str]:
+    from auv_cosim.metrics import run_metrics
+
+    m = run_metrics(result)
+    s = result.settings
+    return [
+        f"scenario {result.scenario or 'default'}: {s.stop_time:g} s in steps of {s.step_size:g} s "
+        f"({s.n_steps} steps), wall time {result.wall_time_s:.2f} s",
+        f"max |altitude error| {m['max_abs_altitude_error']:.4f} m, RMS {m['rms_altitude_error']:.4f} m, "
+        f"final {m['final_altitude_error']:+.4f} m",
+        f"max |beta| {m['max_abs_beta']:.4f} rad",
+    ]
+
+
+def run(args) -> int:
+    from ..master import run_ssp
+
+    pairs = start_value_pairs(args.start_values)
+    if args.plot:
+        from ..plotting import check_plot_path
+
+        check_plot_path(args.plot)
+    result = run_ssp(args.ssp, scenario=args.scenario, start_values=pairs, stop_time=args.stop_time,
+                     step_size=args.step_size, output_interval=args.output_interval,
+                     output_file=args.output_file or DEFAULT_OUTPUT, monolithic=args.monolithic,
+                     progress=False if args.no_progress else None)
+    for line in summary_lines(result):
+        print(line)
+    print(f"results: {result.output_file}")
+    if args.plot:
+        from ..plotting import plot_run
+
+        title = f"{result.scenario or 'default'}" + (" (monolithic)" if args.monolithic else "")
+        print(f"plot: {plot_run(result, args.plot, title=title)}")
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,104 @@
+"""``auv-cosim validate``: FMI checks on the built FMUs and SSP checks on the system (fmpy validate + SSP 1.0 schema)."""
+
+from __future__ import annotations
+
+import glob
+import os
+import tempfile
+
+from ..errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("validate", help="check the built FMUs (FMI 2.0) and system.ssp (SSP 1.0)",
+                              description=__doc__)
+    p.add_argument("path", nargs="?", default="build", metavar="BUILD_DIR",
+                   help="build directory (*.fmu, system.ssp) or one .fmu / .ssp file (default build/)")
+    p.set_defaults(func=run)
+
+
+def fmu_problems(path: str) -> list[str]:
+    from fmpy.validation import validate_fmu
+
+    try:
+        return [f"{path}: {p}" for p in validate_fmu(path)]
+    except Exception as exc:  # fmpy raises for archives it cannot open
+        return [f"{path}: {exc}"]
+
+
+def ssp_problems(path: str) -> list[str]:
+    """Schema, structure and FMU checks of an SSP; also whether fmpy's read_ssd loads it."""
+    from fmpy import read_model_description
+    from lxml import etree
+
+    from ..master import check_connections
+    from ..ssp_files import SSD_NAME, SSD_SCHEMA, SSV_SCHEMA, open_ssp, read_ssd, schema_problems
+
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
+        try:
+            directory = open_ssp(path, workdir)
+        except UserError as exc:
+            return [str(exc)]
+        ssd = os.path.join(directory, SSD_NAME)
+        try:
+            problems += schema_problems(etree.parse(ssd).getroot(), SSD_SCHEMA, ssd.replace(workdir, path))
+        except etree.XMLSyntaxError as exc:
+            return [f"{path}: {SSD_NAME} is not well-formed XML: {exc}"]
+        for ssv in sorted(glob.glob(os.path.join(directory, "resources", "*.ssv"))):
+            try:
+                problems += schema_problems(etree.parse(ssv).getroot(), SSV_SCHEMA, ssv.replace(workdir, path))
+            except etree.XMLSyntaxError as exc:
+                problems.append(f"{ssv.replace(workdir, path)}: not well-formed XML: {exc}")
+        if problems:
+            return problems
+        try:
+            system = read_ssd(directory)
+            descriptions = {}
+            for c in system.components:
+                fmu = system.fmu_path(c)
+                if not os.path.isfile(fmu):
+                    problems.append(f"{path}: component {c.name}: {c.source} is missing")
+                    continue
+                problems += [p.replace(workdir, path) for p in fmu_problems(fmu)]
+                descriptions[c.name] = read_model_description(fmu, validate=False)
+            if len(descriptions) == len(system.components):
+                check_connections(system, descriptions)
+        except UserError as exc:
+            problems.append(str(exc).replace(workdir, path))
+    if os.path.isfile(path):
+        try:
+            from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
+
+            fmpy_read_ssd(path)
+        except Exception as exc:
+            problems.append(f"{path}: fmpy.ssp cannot read it: {str(exc).splitlines()[0]}")
+    return problems
+
+
+def run(args) -> int:
+    path = args.path
+    problems = []
+    if os.path.isdir(path) and not os.path.isfile(os.path.join(path, "SystemStructure.ssd")):
+        fmus = sorted(glob.glob(os.path.join(path, "*.fmu")))
+        ssps = sorted(glob.glob(os.path.join(path, "*.ssp")))
+        if not fmus and not ssps:
+            raise UserError(f"{path}: no .fmu or .ssp files to validate (run `auv-cosim build` first)")
+        for f in fmus:
+            problems += fmu_problems(f)
+        for s in ssps:
+            problems += ssp_problems(s)
+        checked = len(fmus) + len(ssps)
+    elif path.endswith(".fmu"):
+        if not os.path.isfile(path):
+            raise UserError(f"{path}: no such FMU")
+        problems, checked = fmu_problems(path), 1
+    else:
+        problems, checked = ssp_problems(path), 1
+    if problems:
+        for p in problems:
+            print(p)
+        print(f"{len(problems)} problem(s) found in {checked} file(s).")
+        return 1
+    print("No problems found.")
+    return 0

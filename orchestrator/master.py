@@ -1,0 +1,526 @@
+"""Fixed-step Gauss-Seidel master over FMI 2.0 co-simulation FMUs, and :func:`run_ssp`.
+
+Order and timing
+----------------
+The components are stepped in the SSD's element order, which for
+``ssp/SystemStructure.ssd`` is the loop order plant, estimator, controller.
+Before each ``doStep`` a component's inputs are set from the *latest* outputs
+of the components they are connected to.  Over the step [t_k, t_k+1]:
+
+1. the plant integrates with beta_k, nu_k held (the controller's outputs at t_k);
+2. the estimator predicts with beta_k and updates with the measurement
+   y(t_k+1) the plant has just produced;
+3. the controller computes beta_k+1 = sat(K x_hat_k+1) and nu_k+1 from u(t_k+1).
+
+So the only sample of delay in the loop is the zero-order hold on beta (and nu)
+over the next step, the same as in :func:`auv_cosim.closed_loop.iterate_reference`,
+which the co-simulation equals to rounding.  A Jacobi master (every FMU stepped
+with the previous step's outputs, as ``fmpy.ssp.simulate_ssp`` and libcosim's
+fixed-step algorithm do) adds one step of delay per component on the loop.
+
+After ``exitInitializationMode`` all outputs are read and the connected inputs
+are set before the first step, so the first step sees the initial beta = 0 and
+the trim nu, not zeros.  Time is counted in integer steps, t_k = k h.
+
+Parameters are applied in this order, later ones winning: the FMU's start
+values; the SSD's ParameterBindings (the default scenario) or, with
+``scenario``, that scenario's SSV instead; ``start_values``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import sys
+import tempfile
+import time
+from ctypes import byref
+from dataclasses import dataclass
+
+from auv_cosim.closed_loop import PLANT_SIGNALS, SIGNAL_NAMES
+
+from .errors import CollisionError, DivergenceError, UserError
+from .recording import CsvRecorder, MemoryRecorder
+from .ssp_files import FMI_TYPE_OF, Parameter, open_ssp, read_ssd, scenarios_in
+
+#: Where each recorded column comes from: ``column -> (component, FMU variable)``.  The one place of this map.
+SIGNAL_SOURCES = {
+    **{name: ("plant", name) for name in PLANT_SIGNALS},
+    "altitude_error": ("plant", "altitude_error"),
+    "beta": ("controller", "beta"),
+    "nu": ("controller", "nu"),
+    **{name: ("estimator", name) for name in ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat", "f_hat")},
+}
+assert set(SIGNAL_SOURCES) == set(SIGNAL_NAMES)
+#: CSV columns: time, then :data:`auv_cosim.closed_loop.SIGNALS` in order.
+COLUMNS = ("time",) + SIGNAL_NAMES
+
+DEFAULT_STOP_TIME = 100.0  #: s, when neither the caller nor the SSD's DefaultExperiment gives one
+DEFAULT_STEP_SIZE = 0.05  #: s, when neither the caller nor the SSD's FixedStepAlgorithm annotation gives one
+PROGRESS_DELAY_S = 2.0  #: the progress bar appears only on runs still going after this long
+_ALTITUDE_COLUMN = COLUMNS.index("altitude")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    stop_time: float  #: s
+    step_size: float  #: communication step h, s
+    output_interval: float  #: s, a whole number of steps
+    n_steps: int
+    record_every: int  #: steps between recorded rows
+
+
+class RunResult(dict):
+    """``{"time": array, column: array, ...}`` plus what the run was: scenario, settings, file, wall time."""
+
+    scenario: str | None = None
+    settings: RunSettings | None = None
+    output_file: str | None = None
+    wall_time_s: float = 0.0
+    parameters: dict | None = None  #: {component: {name: value}} as applied (overrides only)
+
+
+def _whole_steps(duration: float, step: float, what: str) -> int:
+    n = int(round(duration / step))
+    if n < 1 or abs(n * step - duration) > 1e-9 * max(1.0, duration):
+        raise UserError(f"{what} {duration:g} s is not a whole number of communication steps of {step:g} s")
+    return n
+
+
+def run_settings(system, stop_time=None, step_size=None, output_interval=None) -> RunSettings:
+    """Stop time, step and output interval (defaults from the SSD, then 100 s / 0.05 s), checked."""
+    stop_time = stop_time if stop_time is not None else (system.stop_time or DEFAULT_STOP_TIME)
+    step_size = step_size if step_size is not None else (system.step_size or DEFAULT_STEP_SIZE)
+    for name, value in (("stop time", stop_time), ("step size", step_size)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise UserError(f"{name} {value!r} must be a finite number > 0 s")
+    if step_size > stop_time:
+        raise UserError(f"step size {step_size:g} s is longer than the stop time {stop_time:g} s")
+    n = _whole_steps(stop_time, step_size, "stop time")
+    output_interval = step_size if output_interval is None else output_interval
+    if not (math.isfinite(output_interval) and output_interval > 0.0):
+        raise UserError(f"output interval {output_interval!r} must be a finite number > 0 s")
+    every = _whole_steps(output_interval, step_size, "output interval")
+    return RunSettings(float(stop_time), float(step_size), float(output_interval), n, every)
+
+
+# ---------------------------------------------------------------------------- parameters
+
+def parameter_list(system, scenarios: dict, scenario: str | None, start_values) -> tuple[str | None, list]:
+    """The parameters to apply, in order (later ones win), and the scenario's name.
+
+    ``start_values`` is a mapping or a sequence of ``(name, value)`` pairs with
+    names ``<component>.<parameter>``.
+    """
+    if scenario is None:
+        name, params = system.default_set_name, list(system.bindings)
+    else:
+        if scenario not in scenarios:
+            known = ", ".join(sorted(scenarios)) or "none"
+            raise UserError(f"unknown scenario {scenario!r}; known scenarios: {known}")
+        name, params = scenario, list(scenarios[scenario].parameters)
+    pairs = start_values.items() if hasattr(start_values, "items") else (start_values or ())
+    params += [Parameter(str(n), None, v if isinstance(v, str) else repr(v), "--start-values") for n, v in pairs]
+    components = [c.name for c in system.components]
+    for p in params:
+        component, dot, rest = p.name.partition(".")
+        if not dot or component not in components or not rest:
+            raise UserError(f"{p.origin}: parameter {p.name!r} is not <component>.<parameter> with component "
+                            f"one of {', '.join(components)}")
+    return name, params
+
+
+def convert(text: str, fmi_type: str, label: str):
+    """A parameter's text converted to its FMI type, or a :class:`UserError` naming it."""
+    try:
+        if fmi_type == "Real":
+            value = float(text)
+            if not math.isfinite(value):
+                raise ValueError
+            return value
+        if fmi_type in ("Integer", "Enumeration"):
+            value = float(text)
+            if value != int(value):
+                raise ValueError
+            return int(value)
+        if fmi_type == "Boolean":
+            low = str(text).strip().lower()
+            if low not in ("true", "false", "1", "0"):
+                raise ValueError
+            return low in ("true", "1")
+        return str(text)
+    except (TypeError, ValueError, OverflowError):
+        kind = {"Real": "a finite number", "Integer": "an integer", "Enumeration": "an integer",
+                "Boolean": "true or false"}.get(fmi_type, fmi_type)
+        raise UserError(f"{label}={text!r} is not {kind}") from None
+
+
+def typed_values(params: list, types: dict) -> dict:
+    """``{component: {name: value}}`` from the parameter list; ``types`` is ``{component: {name: FMI type}}``."""
+    out = {component: {} for component in types}
+    for p in params:
+        component, _, name = p.name.partition(".")
+        known = types[component]
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=3)
+            hint = f"; did you mean {', '.join(component + '.' + c for c in close)}?" if close else ""
+            raise UserError(f"{p.origin}: {component} has no parameter {name!r}{hint}")
+        out[component][name] = convert(p.value, known[name], f"{p.origin}: {p.name}")
+    return out
+
+
+# ---------------------------------------------------------------------------- FMUs
+
+class FmuLog:
+    """Collects an FMU's log messages so a failure can be reported in one line."""
+
+    def __init__(self):
+        self.messages: list[str] = []
+
+    def __call__(self, _env, _instance, status, _category, message):
+        if status >= 2:  # discard, error, fatal
+            self.messages.append(message.decode("utf-8", "replace").strip())
+
+    def last(self) -> str:
+        if not self.messages:
+            return ""
+        lines = [line.strip() for line in self.messages[-1].splitlines() if line.strip()]
+        return lines[-1] if lines else ""
+
+
+@dataclass
+class _Slave:
+    name: str
+    fmu: object
+    log: FmuLog
+    callbacks: object
+    in_vrs: list
+    in_src: list  #: buffer index of each input's source
+    out_vrs: list
+    out_lo: int  #: this slave's outputs occupy buffer[out_lo:out_hi]
+    out_hi: int
+
+
+def _variables(model_description) -> dict:
+    return {v.name: v for v in model_description.modelVariables}
+
+
+def check_connections(system, model_descriptions: dict) -> None:
+    """Every connection joins a Real output to a Real input that exist in the FMUs."""
+    for c in system.connections:
+        for element, connector, causality in ((c.start_element, c.start_connector, "output"),
+                                              (c.end_element, c.end_connector, "input")):
+            source = system.component(element).source
+            variable = _variables(model_descriptions[element]).get(connector)
+            if variable is None:
+                raise UserError(f"{system.path}: connection {c}: {source} has no variable {connector!r}")
+            if variable.causality != causality:
+                raise UserError(f"{system.path}: connection {c}: {source} variable {connector!r} is an "
+                                f"{variable.causality}, expected an {causality}")
+            if variable.type != "Real":
+                raise UserError(f"{system.path}: connection {c}: {source} variable {connector!r} is "
+                                f"{variable.type}; only Real signals are supported")
+
+
+def _parameter_types(model_description) -> dict:
+    return {v.name: v.type for v in model_description.modelVariables
+            if v.causality in ("parameter", "input") and v.variability != "constant"}
+
+
+def _set_values(fmu, variables: dict, values: dict) -> None:
+    groups = {"Real": ([], []), "Integer": ([], []), "Enumeration": ([], []), "Boolean": ([], []), "String": ([], [])}
+    for name, value in values.items():
+        v = variables[name]
+        groups[v.type][0].append(v.valueReference)
+        groups[v.type][1].append(value)
+    setters = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Enumeration": fmu.setInteger,
+               "Boolean": fmu.setBoolean, "String": fmu.setString}
+    for kind, (vrs, vals) in groups.items():
+        if vrs:
+            setters[kind](vrs, vals)
+
+
+class FmuSystem:
+    """The FMUs of an SSD, instantiated, parametrised and initialised, ready to be stepped."""
+
+    def __init__(self, system, workdir: str):
+        from fmpy import extract, read_model_description
+
+        self.system = system
+        self.model_descriptions = {}
+        self.unzipdirs = {}
+        for c in system.components:
+            path = system.fmu_path(c)
+            if not os.path.isfile(path):
+                raise UserError(f"{system.path}: component {c.name!r}: FMU {c.source} does not exist in the SSP")
+            try:
+                self.model_descriptions[c.name] = read_model_description(path, validate=False)
+                self.unzipdirs[c.name] = extract(path, unzipdir=os.path.join(workdir, "fmu_" + c.name))
+            except Exception as exc:  # fmpy raises plain exceptions for broken FMUs
+                raise UserError(f"{system.path}: component {c.name!r}: cannot read FMU {c.source}: {exc}") from None
+            if self.model_descriptions[c.name].coSimulation is None:
+                raise UserError(f"{c.source}: not an FMI 2.0 co-simulation FMU")
+        check_connections(system, self.model_descriptions)
+        self.slaves: list[_Slave] = []
+
+    def parameter_types(self) -> dict:
+        return {name: _parameter_types(md) for name, md in self.model_descriptions.items()}
+
+    def instantiate(self, values: dict, stop_time: float) -> None:
+        """Instantiate every FMU, apply ``values`` ({component: {name: value}}) and initialise it."""
+        from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+        from fmpy.logging import addLoggerProxy
+
+        system = self.system
+        # Output slots: connection sources and recorded signals, each slave's contiguous.
+        wanted = {c.name: [] for c in system.components}
+        for c in system.connections:
+            if c.start_connector not in wanted[c.start_element]:
+                wanted[c.start_element].append(c.start_connector)
+        for column in SIGNAL_NAMES:
+            component, variable = SIGNAL_SOURCES[column]
+            if component not in wanted:
+                raise UserError(f"{system.path}: no component {component!r} for the recorded column {column!r}")
+            if variable not in wanted[component]:
+                wanted[component].append(variable)
+        slot = {}
+        lo = 0
+        for c in system.components:
+            for variable in wanted[c.name]:
+                slot[(c.name, variable)] = len(slot)
+        for c in system.components:
+            md = self.model_descriptions[c.name]
+            variables = _variables(md)
+            for variable in wanted[c.name]:
+                v = variables.get(variable)
+                if v is None or v.type != "Real" or v.causality != "output":
+                    raise UserError(f"{c.source} has no Real output {variable!r} (recorded by the master)")
+            log = FmuLog()
+            callbacks = fmi2CallbackFunctions()
+            callbacks.logger = fmi2CallbackLoggerTYPE(log)
+            callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            addLoggerProxy(byref(callbacks))
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdirs[c.name],
+                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=c.name)
+            inputs = [k for k in system.connections if k.end_element == c.name]
+            slave = _Slave(c.name, fmu, log, callbacks,
+                           in_vrs=[variables[k.end_connector].valueReference for k in inputs],
+                           in_src=[slot[(k.start_element, k.start_connector)] for k in inputs],
+                           out_vrs=[variables[v].valueReference for v in wanted[c.name]],
+                           out_lo=lo, out_hi=lo + len(wanted[c.name]))
+            lo = slave.out_hi
+            self._call(slave, "instantiate", fmu.instantiate, callbacks=callbacks)
+            self.slaves.append(slave)
+            self._call(slave, "setupExperiment", fmu.setupExperiment, startTime=0.0, stopTime=stop_time)
+            self._call(slave, "set parameters", _set_values, fmu, variables, values.get(c.name, {}))
+            self._call(slave, "initialisation", fmu.enterInitializationMode)
+            self._call(slave, "initialisation", fmu.exitInitializationMode)
+        self.buffer = [0.0] * lo
+        for s in self.slaves:
+            self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+        self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
+        self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
+
+    @staticmethod
+    def _call(slave, what, function, *args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except Exception as exc:
+            detail = slave.log.last() or str(exc)
+            raise UserError(f"{slave.name}: {what} failed: {detail}") from None
+
+    def step(self, t: float, h: float) -> None:
+        """One Gauss-Seidel step [t, t + h]: each slave's inputs from the latest outputs, step, read outputs."""
+        buf = self.buffer
+        for s in self.slaves:
+            if s.in_vrs:
+                s.fmu.setReal(s.in_vrs, [buf[i] for i in s.in_src])
+            s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            buf[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+
+    def failure(self, exc: Exception, t: float) -> UserError:
+        for s in self.slaves:
+            if s.log.messages:
+                return UserError(f"{s.name}: doStep at t={t:g} s failed: {s.log.last()}")
+        return UserError(f"doStep at t={t:g} s failed: {exc}")
+
+    def row(self, t: float) -> tuple:
+        buf = self.buffer
+        return (t, *[buf[i] for i in self.record_slots])
+
+    def free(self) -> None:
+        for s in self.slaves:
+            try:
+                s.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                s.fmu.freeInstance()
+            except Exception:
+                pass
+        self.slaves = []
+
+
+# ---------------------------------------------------------------------------- runs
+
+def _progress_bar(total: int, enabled):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", file=sys.stderr, delay=PROGRESS_DELAY_S, leave=False, mininterval=0.5)
+
+
+def _check_row_health(row: tuple) -> None:
+    if not math.isfinite(sum(row)):
+        bad = [COLUMNS[i] for i, v in enumerate(row) if not math.isfinite(v)]
+        raise DivergenceError(f"signal {bad[0]} became {row[COLUMNS.index(bad[0])]} at t={row[0]:g} s; "
+                              "results up to that time are kept")
+    if row[_ALTITUDE_COLUMN] <= 0.0:
+        raise CollisionError(f"the vehicle touched the floor (altitude {row[_ALTITUDE_COLUMN]:.3g} m) at "
+                             f"t={row[0]:g} s; results up to that time are kept")
+
+
+def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
+    h, n, every = settings.step_size, settings.n_steps, settings.record_every
+    recorder.write(fmus.row(0.0))
+    buf, altitude_slot = fmus.buffer, fmus.altitude_slot
+    chunk = max(1, n // 200)
+    for k in range(n):
+        t = k * h
+        try:
+            fmus.step(t, h)
+        except Exception as exc:
+            raise fmus.failure(exc, t) from None
+        k1 = k + 1
+        healthy = buf[altitude_slot] > 0.0 and math.isfinite(sum(buf))
+        if k1 % every == 0 or k1 == n or not healthy:
+            row = fmus.row(k1 * h)
+            recorder.write(row)
+            if not healthy:
+                _check_row_health(row)
+        if bar is not None and k1 % chunk == 0:
+            bar.update(chunk)
+
+
+def _run_monolithic(values: dict, settings: RunSettings, recorder, bar) -> None:
+    from auv_cosim.closed_loop import iterate_reference
+
+    n, every = settings.n_steps, settings.record_every
+    chunk = max(1, n // 200)
+    try:
+        rows = iterate_reference(values["plant"], values["estimator"], values["controller"],
+                                 settings.stop_time, settings.step_size)
+        for k, row in enumerate(rows):
+            # The reference stamps (k + 1) * step as well; recompute to be sure of t_k = k h.
+            row = (k * settings.step_size,) + tuple(float(v) for v in row[1:])
+            healthy = row[_ALTITUDE_COLUMN] > 0.0 and math.isfinite(sum(row))
+            if k % every == 0 or k == n or not healthy:
+                recorder.write(row)
+                if not healthy:
+                    _check_row_health(row)
+            if bar is not None and k and k % chunk == 0:
+                bar.update(chunk)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _schema_types() -> dict:
+    from auv_cosim.parameters import SCHEMAS
+
+    return {component: {name: FMI_TYPE_OF[typ] for name, typ, *_ in schema} for component, schema in SCHEMAS.items()}
+
+
+def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_time: float | None = None,
+            step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
+            monolithic: bool = False, progress: bool | None = None) -> RunResult:
+    """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
+
+    Parameters
+    ----------
+    scenario : str, optional
+        Name of a scenario SSV in the SSP's ``resources/``, applied instead of
+        the SSD's bindings (the default scenario).
+    start_values : mapping or sequence of (name, value), optional
+        Overrides, names ``<component>.<parameter>`` (e.g. ``plant.slope``).
+    stop_time, step_size, output_interval : float, optional
+        Seconds; defaults from the SSD (DefaultExperiment stopTime, the OSP
+        FixedStepAlgorithm baseStepSize), else 100 s and 0.05 s; the output
+        interval defaults to the step and must be a whole number of steps.
+    output_file : str, optional
+        CSV to write (``{scenario}`` is replaced by the scenario's name);
+        streamed to ``<file>.partial`` and renamed when the run completes.
+    monolithic : bool
+        Run :func:`auv_cosim.closed_loop.iterate_reference` in-process with
+        the same parameter values instead of the FMUs.
+    progress : bool, optional
+        Progress bar on stderr; default: when stderr is a terminal (shown only
+        once the run has taken :data:`PROGRESS_DELAY_S`).
+
+    Returns
+    -------
+    RunResult
+        ``{"time": array, column: array}`` for :data:`COLUMNS`, with
+        ``scenario``, ``settings``, ``output_file`` and ``wall_time_s``.
+    """
+    import numpy as np
+
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
+        directory = open_ssp(ssp_path, os.path.join(workdir, "ssp"))
+        system = read_ssd(directory)
+        settings = run_settings(system, stop_time, step_size, output_interval)
+        scenarios = scenarios_in(system) if scenario is not None else {}
+        scenario_name, params = parameter_list(system, scenarios, scenario, start_values)
+        fmus = None
+        if monolithic:
+            missing = {"plant", "estimator", "controller"} - {c.name for c in system.components}
+            if missing:
+                raise UserError(f"{system.path}: the monolithic run needs components plant, estimator, controller")
+            values = typed_values(params, _schema_types())
+        else:
+            fmus = FmuSystem(system, workdir)
+            values = typed_values(params, fmus.parameter_types())
+        try:
+            if fmus is not None:
+                fmus.instantiate(values, settings.stop_time)
+            if output_file:
+                path = output_file.replace("{scenario}", scenario_name or "default")
+                recorder = CsvRecorder(path, COLUMNS)
+            else:
+                recorder = MemoryRecorder(COLUMNS)
+            bar = _progress_bar(settings.n_steps, progress)
+            try:
+                if fmus is not None:
+                    _cosimulate(fmus, settings, recorder, bar)
+                else:
+                    _run_monolithic(values, settings, recorder, bar)
+            except BaseException as exc:
+                kept = recorder.abort()
+                if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
+                    note = f" ({len(recorder.rows)} rows up to t={recorder.rows[-1][0]:g} s kept in {kept})"
+                    if isinstance(exc, UserError):
+                        exc.args = (str(exc) + note,)
+                    else:
+                        sys.stderr.write(f"interrupted{note}\n")
+                raise
+            finally:
+                if bar is not None:
+                    bar.close()
+            written = recorder.finish()
+        finally:
+            if fmus is not None:
+                fmus.free()
+    rows = np.array(recorder.rows, dtype=float)
+    result = RunResult({name: rows[:, i] for i, name in enumerate(COLUMNS)})
+    result.scenario = scenario_name
+    result.settings = settings
+    result.output_file = written
+    result.wall_time_s = time.perf_counter() - started
+    result.parameters = values
+    return result
