@@ -311,21 +311,13 @@ def simulate(spec: RunSpec) -> dict:
         return run_reference(values["plant"], values["estimator"], values["controller"], spec.stop_time, spec.step)
     from .master import run_ssp  # the co-simulation master (orchestrator/master.py)
 
-    flat = {f"{c}.{p}": v for c, params in values.items() for p, v in params.items()}
-    return _results_dict(run_ssp(spec.ssp_path, parameters=flat, stop_time=spec.stop_time, step=spec.step))
-
-
-def _results_dict(results) -> dict:
-    """Column dict from whatever the master returns (dict of arrays or a structured array)."""
-    if isinstance(results, dict):
-        return {k: np.asarray(v) for k, v in results.items()}
-    if getattr(results, "dtype", None) is not None and results.dtype.names:
-        return {k: np.asarray(results[k]) for k in results.dtype.names}
-    for attribute in ("results", "data", "signals"):
-        inner = getattr(results, attribute, None)
-        if inner is not None:
-            return _results_dict(inner)
-    raise TypeError(f"cannot read results of type {type(results).__name__}")
+    # Every schema parameter is given explicitly, so the SSP's bound default
+    # scenario cannot leak into a run of another base scenario: the FMUs get
+    # exactly the values the monolithic run builds its components from.
+    start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
+    result = run_ssp(spec.ssp_path, start_values=start_values, stop_time=spec.stop_time, step_size=spec.step,
+                     progress=False)
+    return {name: np.asarray(column) for name, column in result.items()}
 
 
 def run_one(spec: RunSpec) -> dict:

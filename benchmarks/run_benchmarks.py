@@ -1,0 +1,566 @@
+"""Side-by-side benchmark of the closed loop on one ``build/system.ssp``, one step, one horizon.
+
+Runs, in one process and one invocation (each part alone with ``--only``):
+
+* ``master``     orchestrator.master.run_ssp (our Gauss-Seidel master over fmpy)
+* ``fmpy``       fmpy.ssp.simulate_ssp on the same SSP and scenario
+* ``libcosim``   OSP libcosim (libcosimpy) loading the same SSP
+* ``monolithic`` auv_cosim.closed_loop.run_reference with the same parameters
+* ``pycontrol``  the same loop written with python-control (benchmarks/pycontrol_loop.py)
+* ``breakdown``  where our master's time goes (instrumented run)
+* ``memory``     peak RSS of a 1-hour vs a 100 s run, each in its own subprocess
+* ``sweep``      16-run sweep on 2 Dask workers vs serial
+
+Timing definitions (per macro step, best of ``--repeat``):
+
+* loop: wall time from the first ``doStep`` to the first ``terminate`` (the
+  stepping loop with its recording, without FMU loading and instantiation);
+* doStep: wall time inside fmpy's ``FMU2Slave.doStep`` (ctypes call into the
+  FMU, pythonfmu's C++ wrapper, the slave's Python ``do_step``);
+* master overhead: loop - doStep, everything the master does around the FMUs
+  (set/get of the connected values, the connections, recording, bookkeeping).
+
+libcosim calls the FMUs from C++, so its doStep is not visible from Python:
+its overhead is loop - (time in the slaves' Python ``do_step``, measured) -
+(the per-call crossing cost doStep - Python do_step measured under fmpy on the
+same FMUs), labelled as derived.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+PARTS = ("monolithic", "pycontrol", "master", "fmpy", "libcosim", "breakdown", "memory", "sweep")
+
+
+# ----------------------------------------------------------------------------- instrumentation
+
+
+class Timers:
+    """Wall-time accumulators around patched callables; :meth:`restore` undoes every patch."""
+
+    def __init__(self):
+        self.total = defaultdict(float)
+        self.calls = defaultdict(int)
+        self.first = {}
+        self._undo = []
+
+    def wrap(self, owner, attribute: str, key: str, first_only: bool = False):
+        own = isinstance(owner, type) and attribute in owner.__dict__
+        original = getattr(owner, attribute)
+        total, calls, first, clock = self.total, self.calls, self.first, time.perf_counter
+
+        if first_only:  # just stamp the first call (cheap)
+            def stamped(*args, **kwargs):
+                if key not in first:
+                    first[key] = clock()
+                return original(*args, **kwargs)
+            setattr(owner, attribute, stamped)
+        else:
+            def timed(*args, **kwargs):
+                started = clock()
+                if key not in first:
+                    first[key] = started
+                try:
+                    return original(*args, **kwargs)
+                finally:
+                    total[key] += clock() - started
+                    calls[key] += 1
+            setattr(owner, attribute, timed)
+        # a class attribute inherited from a base is restored by deleting the override
+        self._undo.append((owner, attribute, original if own or not isinstance(owner, type) else None))
+
+    def restore(self):
+        for owner, attribute, original in reversed(self._undo):
+            if original is None:
+                delattr(owner, attribute)
+            else:
+                setattr(owner, attribute, original)
+        self._undo.clear()
+
+
+def wrap_fmpy(timers: Timers, full: bool = False):
+    """Time FMU2Slave.doStep (and set/getReal with ``full``); stamp the first terminate."""
+    from fmpy.fmi2 import FMU2Slave
+
+    timers.wrap(FMU2Slave, "doStep", "doStep")
+    timers.wrap(FMU2Slave, "terminate", "terminate", first_only=True)
+    if full:
+        timers.wrap(FMU2Slave, "setReal", "setReal")
+        timers.wrap(FMU2Slave, "getReal", "getReal")
+
+
+def wrap_python_do_step(timers: Timers):
+    """Time the slaves' Python ``do_step`` (pythonfmu calls it from C++), once the adapter is loaded."""
+    adapter = sys.modules.get("auv_fmu_adapter")
+    if adapter is None:
+        return False
+    timers.wrap(adapter.ComponentSlave, "do_step", "python_do_step")
+    return True
+
+
+def wrap_library(timers: Timers):
+    """Time the library work the FMUs (and the monolithic loop) do, by component."""
+    import auv_cosim.plant as plant_module
+    from auv_cosim.controller import Controller
+    from auv_cosim.estimation import StateEstimator
+    from auv_cosim.vehicle import VehicleDynamics
+
+    timers.wrap(VehicleDynamics, "integrate", "vehicle integration")
+    timers.wrap(plant_module, "altimeter_reading", "altimeter")
+    timers.wrap(StateEstimator, "step", "estimator (EKF)")
+    timers.wrap(Controller, "step", "controller")
+
+
+# ----------------------------------------------------------------------------- scenario
+
+
+def scenario_values(name: str) -> dict:
+    from auv_cosim.scenarios import load_scenario
+
+    _description, values = load_scenario(name)
+    return values
+
+
+def loop_window(timers: Timers) -> float:
+    return timers.first["terminate"] - timers.first["doStep"]
+
+
+# ----------------------------------------------------------------------------- parts
+
+
+def bench_monolithic(cfg) -> dict:
+    from auv_cosim.closed_loop import run_reference
+
+    v = scenario_values(cfg.scenario)
+    walls = []
+    for _ in range(cfg.repeat):
+        started = time.perf_counter()
+        r = run_reference(v["plant"], v["estimator"], v["controller"], cfg.stop_time, cfg.step)
+        walls.append(time.perf_counter() - started)
+    n = len(r["time"]) - 1
+    return {"steps": n, "wall_s": min(walls), "loop_s": min(walls), "max_abs_altitude_error": _max_abs(r)}
+
+
+def bench_pycontrol(cfg) -> dict:
+    import pycontrol_loop
+
+    v = scenario_values(cfg.scenario)
+    best = None
+    for _ in range(cfg.repeat):
+        r = pycontrol_loop.run(v["plant"], v["controller"], cfg.stop_time, cfg.step)
+        best = r if best is None or r["wall_s"] < best["wall_s"] else best
+    best["loop_s"] = best["wall_s"]
+    best["note"] = "continuous loop, linear LQG observer, solve_ivp RK45 defaults"
+    return best
+
+
+def bench_master(cfg) -> dict:
+    from orchestrator.master import run_ssp
+
+    best = None
+    for _ in range(cfg.repeat):
+        timers = Timers()
+        wrap_fmpy(timers)
+        try:
+            started = time.perf_counter()
+            r = run_ssp(str(cfg.ssp), scenario=cfg.scenario, stop_time=cfg.stop_time, step_size=cfg.step,
+                        progress=False)
+            wall = time.perf_counter() - started
+        finally:
+            timers.restore()
+        n = len(r["time"]) - 1
+        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
+                  "doStep_calls": timers.calls["doStep"], "max_abs_altitude_error": _max_abs(r)}
+        best = result if best is None or result["loop_s"] < best["loop_s"] else best
+    best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+    return best
+
+
+def _fmpy_string_parameters():
+    """fmpy 0.3.32's ssp.simulation.set_value raises 'Unsupported type: String'; add the String case."""
+    import fmpy.ssp.simulation as sim
+
+    original = sim.set_value
+    if getattr(original, "_strings", False):
+        return
+
+    def set_value(component, name, value):
+        variable = component.variables[name]
+        if variable.type == "String":
+            component.fmu.setString([variable.valueReference], [str(value)])
+        else:
+            original(component, name, value)
+
+    set_value._strings = True
+    sim.set_value = set_value
+
+
+def bench_fmpy(cfg) -> dict:
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+
+    from orchestrator.sweep import scenario_path
+
+    _fmpy_string_parameters()
+    parameter_set = read_ssv(str(scenario_path(cfg.scenario)), validate=False)
+    best = None
+    for _ in range(cfg.repeat):
+        timers = Timers()
+        wrap_fmpy(timers)
+        try:
+            started = time.perf_counter()
+            r = simulate_ssp(str(cfg.ssp), stop_time=cfg.stop_time, step_size=cfg.step, parameter_set=parameter_set)
+            wall = time.perf_counter() - started
+        finally:
+            timers.restore()
+        n = timers.calls["doStep"] // 3  # fmpy steps while time < stop: float accumulation may add one
+        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
+                  "doStep_calls": timers.calls["doStep"],
+                  "max_abs_altitude_error": float(np.max(np.abs(r["plant.altitude_error"])))}
+        best = result if best is None or result["loop_s"] < best["loop_s"] else best
+    best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+    best["note"] = "Jacobi order (every FMU stepped on the previous outputs); String parameters set via a shim"
+    return best
+
+
+def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from auv_cosim.closed_loop import SIGNAL_NAMES
+    from orchestrator.master import SIGNAL_SOURCES
+
+    best = None
+    n = int(round(cfg.stop_time / cfg.step))
+    for _ in range(cfg.repeat):
+        timers = Timers()
+        started = time.perf_counter()
+        execution = CosimExecution.from_ssp_file(str(cfg.ssp), step_size=cfg.step)
+        observer = CosimObserver.create_time_series(buffer_size=n + 2)
+        execution.add_observer(observer)
+        index = {info.name.decode() if isinstance(info.name, bytes) else info.name: info.index
+                 for info in execution.slave_infos()}
+        references = {}
+        for slave, slave_index in index.items():
+            for variable in execution.slave_variables(slave_index):
+                name = variable.name.decode() if isinstance(variable.name, bytes) else variable.name
+                references[(slave, name)] = variable.reference
+        for column in SIGNAL_NAMES:  # record what our master records
+            slave, variable = SIGNAL_SOURCES[column]
+            observer.start_time_series(index[slave], references[(slave, variable)], CosimVariableType.REAL)
+        execution.step(1)  # initialisation and the first step
+        have_python = wrap_python_do_step(timers)
+        loop_started = time.perf_counter()
+        execution.step(n - 1)
+        loop = time.perf_counter() - loop_started
+        timers.restore()
+        slave, variable = SIGNAL_SOURCES["altitude_error"]
+        _steps, _times, values = observer.time_series_real_samples(index[slave], references[(slave, variable)], 0,
+                                                                   n + 1)
+        wall = time.perf_counter() - started
+        result = {"steps": n - 1, "wall_s": wall, "loop_s": loop,
+                  "python_do_step_s": timers.total["python_do_step"] if have_python else math.nan,
+                  "python_do_step_calls": timers.calls["python_do_step"],
+                  "max_abs_altitude_error": float(np.max(np.abs(values))) if len(values) else math.nan}
+        del execution
+        best = result if best is None or result["loop_s"] < best["loop_s"] else best
+    if crossing_s_per_call is not None and best["python_do_step_calls"]:
+        best["doStep_s"] = best["python_do_step_s"] + crossing_s_per_call * best["python_do_step_calls"]
+        best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+        best["overhead_derived"] = True
+    best["note"] = "fixed-step (Jacobi) algorithm, 22 signals on a time-series observer"
+    return best
+
+
+def bench_breakdown(cfg) -> dict:
+    """One instrumented master run: library components, FMI boundary, recording, master."""
+    import orchestrator.recording as recording
+    from orchestrator.master import run_ssp
+
+    timers = Timers()
+    wrap_fmpy(timers, full=True)
+    wrap_library(timers)
+    timers.wrap(recording.MemoryRecorder, "write", "recording")
+    timers.wrap(recording.CsvRecorder, "write", "recording")
+    import fmpy.fmi2
+
+    original_instantiate = fmpy.fmi2.FMU2Slave.instantiate
+
+    wrapped = []
+
+    def instantiate(self, *args, **kwargs):  # wrap the slaves' Python do_step as soon as the adapter is loaded
+        result = original_instantiate(self, *args, **kwargs)
+        if not wrapped and wrap_python_do_step(timers):
+            wrapped.append(True)
+        return result
+
+    fmpy.fmi2.FMU2Slave.instantiate = instantiate
+    try:
+        r = run_ssp(str(cfg.ssp), scenario=cfg.scenario, stop_time=cfg.stop_time, step_size=cfg.step, progress=False)
+    finally:
+        fmpy.fmi2.FMU2Slave.instantiate = original_instantiate
+        timers.restore()
+    n = len(r["time"]) - 1
+    t = timers.total
+    loop = loop_window(timers)
+    library = {k: t[k] for k in ("vehicle integration", "altimeter", "estimator (EKF)", "controller")}
+    # The plant's altimeter is called once per step after the integration; inside doStep.
+    fmi_calls = t["doStep"] + t["setReal"] + t["getReal"]
+    parts = dict(library)
+    parts["FMU adapters (Python do_step outside the library)"] = t["python_do_step"] - sum(library.values())
+    parts["FMI crossing (doStep, set/getReal via ctypes + pythonfmu)"] = fmi_calls - t["python_do_step"]
+    parts["recording"] = t["recording"]
+    parts["master bookkeeping (rest of the loop)"] = loop - fmi_calls - t["recording"]
+    return {"steps": n, "loop_s": loop, "parts_s": parts, "fmi_calls_s": fmi_calls, "library_s": sum(library.values()),
+            "python_do_step_s": t["python_do_step"], "doStep_s": t["doStep"],
+            "doStep_calls": timers.calls["doStep"], "set_get_s": t["setReal"] + t["getReal"],
+            "note": "instrumented: each timer adds ~0.3 us per call"}
+
+
+def _memory_child(args) -> None:
+    """Child process: one run streamed to a CSV; prints peak RSS (kB) before and after the loop."""
+    from orchestrator.master import run_ssp
+
+    baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "run.csv")
+        started = time.perf_counter()
+        r = run_ssp(args.ssp, scenario=args.scenario, stop_time=args.stop_time, step_size=args.step,
+                    output_file=out, monolithic=args.engine == "monolithic", progress=False)
+        wall = time.perf_counter() - started
+        size = os.path.getsize(out)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"steps": len(r["time"]) - 1, "baseline_rss_kB": baseline, "peak_rss_kB": peak, "wall_s": wall,
+                      "csv_bytes": size}))
+
+
+def bench_memory(cfg) -> dict:
+    out = {}
+    for engine in ("cosim", "monolithic"):
+        for stop in (cfg.stop_time, cfg.memory_stop_time):
+            cmd = [sys.executable, __file__, "--memory-child", "--engine", engine, "--ssp", str(cfg.ssp),
+                   "--scenario", cfg.scenario, "--stop-time", repr(stop), "--step", repr(cfg.step)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                out[f"{engine} {stop:g} s"] = {"error": proc.stderr.strip().splitlines()[-1:] or proc.returncode}
+                continue
+            out[f"{engine} {stop:g} s"] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+def bench_sweep(cfg) -> dict:
+    """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, extra in (("serial", ["--serial"]), ("2 workers", ["--workers", "2"])):
+            table = os.path.join(tmp, f"{label.replace(' ', '_')}.parquet")
+            cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario, "--monte-carlo",
+                   str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5", "--stop-time",
+                   repr(cfg.stop_time), "--step", repr(cfg.step), "--ssp", str(cfg.ssp), "--no-progress",
+                   "-o", table] + extra + (["--monolithic"] if cfg.sweep_monolithic else [])
+            started = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+            wall = time.perf_counter() - started
+            if proc.returncode != 0:
+                raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
+            import pandas as pd
+
+            frame = pd.read_parquet(table)
+            out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
+                          "sum_run_wall_s": float(frame["wall_time_s"].sum()), "command": " ".join(cmd[1:])}
+    out["speedup"] = out["serial"]["wall_s"] / out["2 workers"]["wall_s"]
+    out["engine"] = "monolithic" if cfg.sweep_monolithic else "cosim"
+    return out
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def _max_abs(r) -> float:
+    return float(np.max(np.abs(np.asarray(r["altitude_error"]))))
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import control
+    import distributed
+    import fmpy
+
+    try:
+        from importlib.metadata import version
+
+        libcosim = version("libcosimpy")
+    except Exception:  # noqa: BLE001
+        libcosim = "?"
+    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "platform": platform.platform(),
+            "fmpy": fmpy.__version__, "control": control.__version__, "libcosimpy": libcosim,
+            "distributed": distributed.__version__}
+
+
+def per_step_us(r: dict, key: str) -> float:
+    return 1e6 * r[key] / r["steps"]
+
+
+def print_report(cfg, results: dict, errors: dict) -> None:
+    p = print
+    m = machine()
+    p(f"machine: {m['nproc']} x {m['cpu']}, Python {m['python']}, {m['platform']}")
+    p(f"versions: fmpy {m['fmpy']}, python-control {m['control']}, libcosimpy {m['libcosimpy']}, "
+      f"distributed {m['distributed']}")
+    p(f"scenario {cfg.scenario}, stop time {cfg.stop_time:g} s, step {cfg.step:g} s, SSP {cfg.ssp}, "
+      f"best of {cfg.repeat}")
+    p("")
+    rows = [k for k in ("monolithic", "master", "fmpy", "libcosim", "pycontrol") if k in results]
+    if rows:
+        p(f"{'run':<12}{'steps':>7}{'wall s':>9}{'loop s':>9}{'steps/s':>10}{'us/step':>10}{'overhead us/step':>18}"
+          f"{'max|y-yd| m':>13}")
+        for k in rows:
+            r = results[k]
+            overhead = per_step_us(r, "overhead_s") if "overhead_s" in r else math.nan
+            mark = "*" if r.get("overhead_derived") else ""
+            p(f"{k:<12}{r['steps']:>7}{r['wall_s']:>9.3f}{r['loop_s']:>9.3f}{r['steps'] / r['loop_s']:>10.0f}"
+              f"{per_step_us(r, 'loop_s'):>10.1f}{overhead:>17.1f}{mark:1}{r.get('max_abs_altitude_error', math.nan):>13.4f}")
+        if any(results[k].get("overhead_derived") for k in rows):
+            p("  * libcosim overhead derived: loop - Python do_step - fmpy-measured crossing cost per call")
+        for k in rows:
+            if results[k].get("note"):
+                p(f"  {k}: {results[k]['note']}")
+        p("")
+        p("ratios (same run, loop time per macro step; > 1 means the first is faster):")
+        rate = {k: results[k]["steps"] / results[k]["loop_s"] for k in rows}
+        wall_rate = {k: results[k]["steps"] / results[k]["wall_s"] for k in rows}
+        pairs = [("master", "fmpy"), ("master", "libcosim"), ("monolithic", "master"),
+                 ("master", "pycontrol"), ("monolithic", "pycontrol")]
+        for a, b in pairs:
+            if a in rate and b in rate:
+                p(f"  {a} vs {b}: {rate[a] / rate[b]:.2f}x (end to end incl. setup: {wall_rate[a] / wall_rate[b]:.2f}x)")
+        targets = []
+        if "master" in rate and "pycontrol" in rate:
+            targets.append(("co-simulation >= 5x python-control", rate["master"] / rate["pycontrol"], 5.0))
+        if "monolithic" in rate and "pycontrol" in rate:
+            targets.append(("monolithic >= 10x python-control", rate["monolithic"] / rate["pycontrol"], 10.0))
+        for other in ("fmpy", "libcosim"):
+            if "master" in results and other in results and "overhead_s" in results[other]:
+                ratio = results["master"]["overhead_s"] / results["master"]["steps"] / (
+                    results[other]["overhead_s"] / results[other]["steps"])
+                targets.append((f"master overhead <= 0.5 x {other}'s", ratio, -0.5))
+        if targets:
+            p("targets:")
+            for label, value, goal in targets:
+                ok = value <= -goal if goal < 0 else value >= goal
+                p(f"  {label:<40} measured {value:6.2f}  {'met' if ok else 'NOT met'}")
+        p("")
+    if "breakdown" in results:
+        b = results["breakdown"]
+        p(f"where our master's time goes (instrumented run, {b['steps']} steps, loop {b['loop_s']:.3f} s, "
+          f"{per_step_us(b, 'loop_s'):.0f} us/step):")
+        for name, seconds in b["parts_s"].items():
+            p(f"  {name:<58}{1e6 * seconds / b['steps']:>9.1f} us/step {100 * seconds / b['loop_s']:>6.1f} %")
+        boundary = b["fmi_calls_s"] - b["library_s"]
+        p(f"  share of co-simulation loop time at the FMI boundary (FMI calls minus library work): "
+          f"{100 * boundary / b['loop_s']:.1f} %")
+        p(f"  master overhead outside doStep (loop - doStep): {1e6 * (b['loop_s'] - b['doStep_s']) / b['steps']:.1f}"
+          f" us/step, of which set/getReal {1e6 * b['set_get_s'] / b['steps']:.1f} us/step")
+        p("")
+    if "memory" in results:
+        p("memory (each run in its own subprocess, CSV streamed to disk, peak RSS from getrusage):")
+        for label, r in results["memory"].items():
+            if "error" in r:
+                p(f"  {label:<22} error: {r['error']}")
+            else:
+                p(f"  {label:<22}{r['steps']:>7} steps  peak RSS {r['peak_rss_kB'] / 1024:7.1f} MB  "
+                  f"(before the run {r['baseline_rss_kB'] / 1024:6.1f} MB)  CSV {r['csv_bytes'] / 1e6:6.1f} MB  "
+                  f"{r['wall_s']:6.1f} s")
+        p("")
+    if "sweep" in results:
+        s = results["sweep"]
+        p(f"sweep: {cfg.sweep_runs} runs of {cfg.scenario} (+-50% hydrodynamic coefficients), engine {s['engine']}, "
+          f"end-to-end CLI wall time")
+        for label in ("serial", "2 workers"):
+            r = s[label]
+            p(f"  {label:<10} {r['wall_s']:7.1f} s  ({r['ok']}/{r['runs']} ok, sum of run times {r['sum_run_wall_s']:.1f} s)")
+        p(f"  speed-up 2 workers vs serial: {s['speedup']:.2f}x (target >= 1.7x: {'met' if s['speedup'] >= 1.7 else 'NOT met'})")
+        p(f"  command: auv-cosim {s['2 workers']['command'].split('cli ', 1)[-1]}")
+        p("")
+    for part, message in errors.items():
+        p(f"{part}: FAILED: {message}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--ssp", type=Path, default=REPO / "build" / "system.ssp")
+    parser.add_argument("--scenario", default="fig07")
+    parser.add_argument("--stop-time", type=float, default=100.0)
+    parser.add_argument("--step", type=float, default=0.05)
+    parser.add_argument("--repeat", type=int, default=3, help="repetitions of each throughput run (best kept)")
+    parser.add_argument("--only", nargs="+", choices=PARTS, default=None, help="run only these parts")
+    parser.add_argument("--skip", nargs="+", choices=PARTS, default=[], help="skip these parts")
+    parser.add_argument("--memory-stop-time", type=float, default=3600.0)
+    parser.add_argument("--sweep-runs", type=int, default=16)
+    parser.add_argument("--sweep-monolithic", action="store_true", help="sweep part on the in-process run")
+    parser.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
+    parser.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--engine", default="cosim", help=argparse.SUPPRESS)
+    cfg = parser.parse_args(argv)
+    if cfg.memory_child:
+        _memory_child(cfg)
+        return 0
+    parts = [p for p in (cfg.only or PARTS) if p not in cfg.skip]
+    needs_ssp = {"master", "fmpy", "libcosim", "breakdown", "memory"} | ({"sweep"} if not cfg.sweep_monolithic else set())
+    if needs_ssp & set(parts) and not cfg.ssp.is_file():
+        print(f"{cfg.ssp} not found: run 'auv-cosim build' first (parts needing it will fail)", file=sys.stderr)
+    results, errors = {}, {}
+    # breakdown before libcosim: libcosim's derived overhead uses the crossing cost measured here.
+    order = [p for p in ("monolithic", "pycontrol", "master", "fmpy", "breakdown", "libcosim", "memory", "sweep")
+             if p in parts]
+    for part in order:
+        started = time.perf_counter()
+        print(f"[{part}] running ...", file=sys.stderr, flush=True)
+        try:
+            if part == "libcosim":
+                crossing = None
+                b = results.get("breakdown")
+                if b and b.get("doStep_calls"):
+                    crossing = (b["doStep_s"] - b["python_do_step_s"]) / b["doStep_calls"]
+                results[part] = bench_libcosim(cfg, crossing)
+            else:
+                results[part] = globals()[f"bench_{part}"](cfg)
+        except Exception as exc:  # noqa: BLE001 - a peer tool failing must not stop the others
+            errors[part] = f"{type(exc).__name__}: {exc}"
+            traceback.print_exc(file=sys.stderr)
+        print(f"[{part}] {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+    print_report(cfg, results, errors)
+    if cfg.json:
+        cfg.json.write_text(json.dumps({"machine": machine(), "results": results, "errors": errors}, indent=2,
+                                       default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
