@@ -376,19 +376,36 @@ def _progress_bar(total: int, enabled):
     return tqdm(total=total, unit="step", file=sys.stderr, delay=PROGRESS_DELAY_S, leave=False, mininterval=0.5)
 
 
+#: Component of each column, for the divergence message of :func:`auv_cosim.faults.check_finite`.
+_COLUMN_OWNER = {"time": "master", **{column: component for column, (component, _v) in SIGNAL_SOURCES.items()}}
+_X_COLUMN = COLUMNS.index("x_c")
+
+
 def _check_row_health(row: tuple) -> None:
-    if not math.isfinite(sum(row)):
-        bad = [COLUMNS[i] for i, v in enumerate(row) if not math.isfinite(v)]
-        raise DivergenceError(f"signal {bad[0]} became {row[COLUMNS.index(bad[0])]} at t={row[0]:g} s; "
-                              "results up to that time are kept")
-    if row[_ALTITUDE_COLUMN] <= 0.0:
-        raise CollisionError(f"the vehicle touched the floor (altitude {row[_ALTITUDE_COLUMN]:.3g} m) at "
-                             f"t={row[0]:g} s; results up to that time are kept")
+    """Raise :class:`auv_cosim.faults.RunStopped` on a NaN/Inf or a true altitude <= 0 (the reference's checks)."""
+    from auv_cosim.faults import check_collision, check_finite
+
+    check_finite(_COLUMN_OWNER, COLUMNS, row, row[0])
+    check_collision(row[0], row[_X_COLUMN], row[_ALTITUDE_COLUMN])
+
+
+def _stopped_error(exc) -> UserError:
+    from auv_cosim.faults import CollisionDetected
+
+    cls = CollisionError if isinstance(exc, CollisionDetected) else DivergenceError
+    return cls(str(exc))
 
 
 def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
+    from auv_cosim.faults import RunStopped
+
     h, n, every = settings.step_size, settings.n_steps, settings.record_every
-    recorder.write(fmus.row(0.0))
+    first = fmus.row(0.0)
+    recorder.write(first)
+    try:
+        _check_row_health(first)
+    except RunStopped as exc:
+        raise _stopped_error(exc) from None
     buf, altitude_slot = fmus.buffer, fmus.altitude_slot
     chunk = max(1, n // 200)
     for k in range(n):
@@ -403,13 +420,17 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
             row = fmus.row(k1 * h)
             recorder.write(row)
             if not healthy:
-                _check_row_health(row)
+                try:
+                    _check_row_health(row)
+                except RunStopped as exc:
+                    raise _stopped_error(exc) from None
         if bar is not None and k1 % chunk == 0:
             bar.update(chunk)
 
 
 def _run_monolithic(values: dict, settings: RunSettings, recorder, bar) -> None:
     from auv_cosim.closed_loop import iterate_reference
+    from auv_cosim.faults import RunStopped
 
     n, every = settings.n_steps, settings.record_every
     chunk = max(1, n // 200)
@@ -422,10 +443,10 @@ def _run_monolithic(values: dict, settings: RunSettings, recorder, bar) -> None:
             healthy = row[_ALTITUDE_COLUMN] > 0.0 and math.isfinite(sum(row))
             if k % every == 0 or k == n or not healthy:
                 recorder.write(row)
-                if not healthy:
-                    _check_row_health(row)
             if bar is not None and k and k % chunk == 0:
                 bar.update(chunk)
+    except RunStopped as exc:
+        raise _stopped_error(exc) from None
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -1,0 +1,26 @@
+"""Shared pytest fixtures (append new fixtures; do not rewrite others')."""
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory):
+    """plant.fmu, estimator.fmu and controller.fmu built once per session: {component: Path}."""
+    from orchestrator.fmu_build import build_fmus
+
+    return build_fmus(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def packed_ssp(built_fmus, tmp_path_factory):
+    """A plain SSP of the closed loop: ssp/SystemStructure.ssd + the built FMUs + ssp/scenarios/*.ssv (pack_ssp)."""
+    import glob
+    from pathlib import Path
+
+    from orchestrator.ssp_files import pack_ssp
+
+    repo = Path(__file__).resolve().parent.parent
+    out = tmp_path_factory.mktemp("ssp") / "system.ssp"
+    pack_ssp(str(out), str(repo / "ssp" / "SystemStructure.ssd"), {k: str(v) for k, v in built_fmus.items()},
+             sorted(glob.glob(str(repo / "ssp" / "scenarios" / "*.ssv"))))
+    return out
