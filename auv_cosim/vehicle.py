@@ -183,6 +183,33 @@ def inertia_matrix(p: VehicleParams) -> np.ndarray:
     )
 
 
+def _wing_input_terms(p: VehicleParams, beta: float) -> tuple:
+    """Everything of Eq. (6) that depends on the parameters and beta only (held over an RK4 step)."""
+    c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, arm_chord, d_aw, printed = p._wing_constants
+    sb, cb = math.sin(beta), math.cos(beta)
+    return (beta, sb, cb, c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, d_aw - arm_chord * cb,
+            arm_chord * sb, printed)
+
+
+def _wing_kernel(terms: tuple, u: float, w: float) -> tuple[float, float, float]:
+    """Eq. (6) for the input terms of :func:`_wing_input_terms`; see :func:`wing_force`."""
+    v2 = u * u + w * w
+    if v2 == 0.0:
+        return 0.0, 0.0, 0.0
+    beta, sb, cb, c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, lever_z, lever_x, printed = terms
+    alpha = math.asin(w / math.sqrt(v2)) + beta
+    lift = c_zow * alpha
+    c_zsw = -(lift + c_cross * (abs(alpha) * alpha if cross_abs else alpha * alpha))
+    c_xsw = -(c_xow + induced * lift * lift)
+    dyn = half_rho_s * v2
+    x_w = dyn * (c_zsw * sb + c_xsw * cb)
+    z_w = dyn * (c_zsw * cb - c_xsw * sb)
+    m_w = -z_w * lever_z + x_w * lever_x
+    if printed:
+        m_w *= dyn
+    return x_w, z_w, m_w
+
+
 def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float, float, float]:
     """Wing force and moment U_cw of Eq. (6): (X_w [N], Z_w [N], M_w [N.m]).
 
@@ -196,22 +223,28 @@ def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float
     * M_w = -Z_w (-0.2 c_w cos(beta) + d_aw) + X_w (0.2 c_w sin(beta))  (force times lever arm;
       ``wing_moment_printed=1`` multiplies it by the printed extra q_d).
     """
-    v2 = u * u + w * w
-    if v2 == 0.0:
+    return _wing_kernel(_wing_input_terms(p, beta), u, w)
+
+
+def _propeller_input_terms(p: VehicleParams, nu: float) -> tuple:
+    """Everything of Eq. (7) that depends on the parameters and nu only (held over an RK4 step)."""
+    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
+    abs_nu = abs(nu)
+    if nu == 0.0:
+        return None
+    return (1.0 / (abs_nu * d), rho_d4 * abs_nu * nu, rho_d3_cn * abs_nu, rho_d5 * abs_nu * nu,
+            t0, t1, t2, t3, q0, q1, q2, q3)
+
+
+def _propeller_kernel(terms: tuple | None, u: float, w: float) -> tuple[float, float, float]:
+    """Eq. (7) for the input terms of :func:`_propeller_input_terms`; see :func:`propeller_force`."""
+    if terms is None:
         return 0.0, 0.0, 0.0
-    c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, arm_chord, d_aw, printed = p._wing_constants
-    alpha = math.asin(w / math.sqrt(v2)) + beta
-    lift = c_zow * alpha
-    c_zsw = -(lift + c_cross * (abs(alpha) * alpha if cross_abs else alpha * alpha))
-    c_xsw = -(c_xow + induced * lift * lift)
-    dyn = half_rho_s * v2
-    sb, cb = math.sin(beta), math.cos(beta)
-    x_w = dyn * (c_zsw * sb + c_xsw * cb)
-    z_w = dyn * (c_zsw * cb - c_xsw * sb)
-    m_w = -z_w * (d_aw - arm_chord * cb) + x_w * (arm_chord * sb)
-    if printed:
-        m_w *= dyn
-    return x_w, z_w, m_w
+    inv_nu_d, thrust, heave, torque, t0, t1, t2, t3, q0, q1, q2, q3 = terms
+    j = u * inv_nu_d
+    x_p = thrust * (t0 + j * (t1 + j * (t2 + j * t3)))
+    m_p = -torque * (q0 + j * (q1 + j * (q2 + j * q3))) if torque else 0.0
+    return x_p, -heave * w, m_p
 
 
 def propeller_force(p: VehicleParams, u: float, w: float, nu: float) -> tuple[float, float, float]:
@@ -221,16 +254,7 @@ def propeller_force(p: VehicleParams, u: float, w: float, nu: float) -> tuple[fl
     -rho |nu| D^3 w C_n and pitch moment -rho |nu| nu D^5 K_Q(J) (zero when
     ``propeller_pitch_moment=0``), K_T, K_Q the cubic polynomials of Eq. (7).
     """
-    if nu == 0.0:
-        return 0.0, 0.0, 0.0
-    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
-    abs_nu = abs(nu)
-    j = u / (abs_nu * d)
-    k_t = t0 + j * (t1 + j * (t2 + j * t3))
-    x_p = rho_d4 * abs_nu * nu * k_t
-    z_p = -rho_d3_cn * abs_nu * w
-    m_p = -rho_d5 * abs_nu * nu * (q0 + j * (q1 + j * (q2 + j * q3))) if rho_d5 else 0.0
-    return x_p, z_p, m_p
+    return _propeller_kernel(_propeller_input_terms(p, nu), u, w)
 
 
 def restoring_force(p: VehicleParams, theta_c: float) -> tuple[float, float, float]:
@@ -271,11 +295,10 @@ class VehicleDynamics:
         self._coriolis = params.coriolis_sign * params.m
         self._restoring = params._restoring_constants
 
-    def _rhs(self, u: float, w: float, q: float, th: float, beta: float, nu: float) -> tuple:
-        """Eqs. (1)-(2) on scalars; x_c and z_c do not enter."""
-        p = self.params
-        xw, zw, mw = wing_force(p, u, w, beta)
-        xp, zp, mp = propeller_force(p, u, w, nu)
+    def _rhs(self, u: float, w: float, q: float, th: float, wing: tuple, prop: tuple | None) -> tuple:
+        """Eqs. (1)-(2) on scalars for held input terms; x_c and z_c do not enter."""
+        xw, zw, mw = _wing_kernel(wing, u, w)
+        xp, zp, mp = _propeller_kernel(prop, u, w)
         c_xu, c_zw, c_zq, c_mw, c_mq = self._drag
         m, x_g, z_g = self._mass
         sm = self._coriolis
@@ -297,17 +320,22 @@ class VehicleDynamics:
 
     def derivatives(self, s: tuple, beta: float, nu: float) -> tuple:
         """Time derivative of the state ``s = (u, w, q, x_c, z_c, theta_c)``."""
-        return self._rhs(s[0], s[1], s[2], s[5], beta, nu)
+        p = self.params
+        return self._rhs(s[0], s[1], s[2], s[5], _wing_input_terms(p, beta), _propeller_input_terms(p, nu))
 
     def rk4_step(self, s: tuple, beta: float, nu: float, dt: float) -> tuple:
         """One classical Runge-Kutta step of length ``dt`` (s), inputs held."""
+        p = self.params
+        return self._rk4(s, _wing_input_terms(p, beta), _propeller_input_terms(p, nu), dt)
+
+    def _rk4(self, s: tuple, wing: tuple, prop: tuple | None, dt: float) -> tuple:
         f = self._rhs
         u, w, q, x, z, th = s
         h2 = 0.5 * dt
-        u1, w1, q1, x1, z1, t1 = f(u, w, q, th, beta, nu)
-        u2, w2, q2, x2, z2, t2 = f(u + h2 * u1, w + h2 * w1, q + h2 * q1, th + h2 * t1, beta, nu)
-        u3, w3, q3, x3, z3, t3 = f(u + h2 * u2, w + h2 * w2, q + h2 * q2, th + h2 * t2, beta, nu)
-        u4, w4, q4, x4, z4, t4 = f(u + dt * u3, w + dt * w3, q + dt * q3, th + dt * t3, beta, nu)
+        u1, w1, q1, x1, z1, t1 = f(u, w, q, th, wing, prop)
+        u2, w2, q2, x2, z2, t2 = f(u + h2 * u1, w + h2 * w1, q + h2 * q1, th + h2 * t1, wing, prop)
+        u3, w3, q3, x3, z3, t3 = f(u + h2 * u2, w + h2 * w2, q + h2 * q2, th + h2 * t2, wing, prop)
+        u4, w4, q4, x4, z4, t4 = f(u + dt * u3, w + dt * w3, q + dt * q3, th + dt * t3, wing, prop)
         h6 = dt / 6.0
         return (
             u + h6 * (u1 + 2.0 * (u2 + u3) + u4),
@@ -325,12 +353,14 @@ class VehicleDynamics:
         shorter last step for the remainder, so that any (variable) ``h`` works.
         """
         n = int(h / dt + 1e-9)
-        step = self.rk4_step
+        p = self.params
+        wing, prop = _wing_input_terms(p, beta), _propeller_input_terms(p, nu)
+        step = self._rk4
         for _ in range(n):
-            s = step(s, beta, nu, dt)
+            s = step(s, wing, prop, dt)
         rest = h - n * dt
         if rest > 1e-12 * max(h, 1.0):
-            s = step(s, beta, nu, rest)
+            s = step(s, wing, prop, rest)
         return s
 
     def kinetic_energy(self, s: tuple) -> float:
