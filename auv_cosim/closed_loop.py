@@ -20,6 +20,8 @@ of that instant; :func:`run_reference` attaches the results so far to it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .faults import RunStopped, check_collision, check_finite
@@ -100,6 +102,8 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
     yield from checked(row(0.0))
     for k in range(n):
         plant.step(step, beta, nu)
+        if not math.isfinite(plant.altitude_deviation):  # name the plant, not the estimator it feeds
+            check_finite("plant", PLANT_SIGNALS, [getattr(plant, n) for n in PLANT_SIGNALS], (k + 1) * step)
         valid = plant.altitude_valid
         x_hat = estimator.step(step, beta, plant.altitude_deviation, valid)
         beta, nu = controller.step(step, plant.u, x_hat=x_hat, y=plant.altitude_deviation, valid=valid)

@@ -102,9 +102,9 @@ class GatingParams:
     """Innovation gate of the estimator (docs/faults.md)."""
 
     innovation_gate: float = _g(
-        25.0, "1", "reject a sample when innovation^2 / S exceeds this (chi-square, 1 dof; 25 = 5 sigma); 0: no gate")
+        9.0, "1", "reject a sample when innovation^2 / S exceeds this (chi-square, 1 dof; 9 = 3 sigma); 0: no gate")
     max_consecutive_rejections: int = _g(
-        20, "1", "after this many rejections in a row the next sample is accepted (re-acquisition)")
+        10, "1", "after this many rejections in a row the next sample is accepted (re-acquisition)")
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid gating parameter."""

@@ -163,7 +163,7 @@ class NonFiniteSignal(RunStopped):
 
     def __init__(self, component: str, variable: str, value: float, time: float | None):
         at = "" if time is None else f" at t={time:.6g} s"
-        super().__init__(f"divergence: {component}.{variable} = {value!r}{at}", time)
+        super().__init__(f"divergence: {component}.{variable} = {float(value)!r}{at}", time)
         self.component = component
         self.variable = variable
         self.value = value
