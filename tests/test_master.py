@@ -1,0 +1,189 @@
+"""The Gauss-Seidel master: equality with the in-process reference, timing, parameters, recording, aborts."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from auv_cosim.closed_loop import SIGNAL_NAMES, run_reference
+from auv_cosim.scenarios import load_scenario
+from orchestrator.errors import CollisionError, UserError
+from orchestrator.master import COLUMNS, FmuSystem, run_ssp
+
+
+def _reference(name: str, stop_time: float, step: float, overrides: dict | None = None) -> dict:
+    """run_reference with the scenario as the scenario developer's reader sees it (not through the SSP)."""
+    _description, values = load_scenario(name)
+    for full, value in (overrides or {}).items():
+        component, _, parameter = full.partition(".")
+        values[component][parameter] = value
+    return run_reference(values["plant"], values["estimator"], values["controller"], stop_time, step)
+
+
+def _max_diff(a: dict, b: dict) -> float:
+    return max(float(np.max(np.abs(np.asarray(a[k]) - np.asarray(b[k])))) for k in COLUMNS)
+
+
+@pytest.mark.slow
+def test_cosimulation_equals_monolithic_and_reference_to_1e9_on_every_signal(packed_ssp):
+    cosim = run_ssp(str(packed_ssp), stop_time=30.0)  # default: the SSD-bound set, fig07
+    mono = run_ssp(str(packed_ssp), stop_time=30.0, monolithic=True)
+    reference = _reference("fig07", 30.0, 0.05)
+    assert cosim.scenario == mono.scenario == "fig07"
+    assert set(COLUMNS) == {"time", *SIGNAL_NAMES} and len(cosim["time"]) == 601
+    assert _max_diff(cosim, mono) <= 1e-9
+    assert _max_diff(cosim, reference) <= 1e-9
+    # The run is not trivial: the headline transient is there (paper Fig. 7(b): about 1.5 m).
+    assert 0.5 < np.max(np.abs(cosim["altitude_error"])) < 3.0
+
+
+@pytest.mark.slow
+def test_other_scenario_and_start_values_reach_the_fmus(packed_ssp):
+    overrides = {"plant.slope": 0.3, "controller.R_c": 10.0, "estimator.R_c": 10.0}
+    cosim = run_ssp(str(packed_ssp), scenario="fig08", start_values=overrides, stop_time=10.0, output_interval=0.25)
+    reference = _reference("fig08", 10.0, 0.05, overrides)
+    assert cosim.scenario == "fig08"
+    assert _max_diff(cosim, {k: v[::5] for k, v in reference.items()}) <= 1e-9
+    assert cosim.parameters["plant"]["slope"] == 0.3
+
+
+def test_time_stamps_are_k_times_h_and_the_output_interval_a_subsample(packed_ssp):
+    full = run_ssp(str(packed_ssp), stop_time=3.0, step_size=0.1, monolithic=True)
+    sub = run_ssp(str(packed_ssp), stop_time=3.0, step_size=0.1, output_interval=0.4, monolithic=True)
+    assert np.array_equal(full["time"], np.arange(31) * 0.1)  # integer counting, no accumulated sum
+    k = list(range(0, 31, 4)) + [30]  # every 4th step, and the stop time
+    assert np.array_equal(sub["time"], full["time"][k])
+    assert _max_diff(sub, {c: v[k] for c, v in full.items()}) == 0.0
+
+
+@pytest.mark.slow
+def test_outputs_are_propagated_after_initialisation_no_zero_start(packed_ssp):
+    from auv_cosim.controller import trim_propeller_rate
+    from auv_cosim.vehicle import VehicleParams
+
+    r = run_ssp(str(packed_ssp), stop_time=0.5)
+    nu_trim = trim_propeller_rate(VehicleParams(), 2.0)
+    assert nu_trim > 1.0 and r["nu"][0] == pytest.approx(nu_trim, rel=1e-12)
+    # With nu held at 0 over the first step the surge speed would fall; at trim it stays at u0.
+    assert abs(r["u"][1] - 2.0) < 1e-6
+    assert r["beta"][0] == 0.0
+
+
+@pytest.mark.slow
+def test_master_overhead_per_step_is_small(packed_ssp, tmp_path):
+    """Time in FmuSystem.step outside the FMUs' own calls, per step (the master's bookkeeping)."""
+    import time
+
+    from orchestrator.master import parameter_list, typed_values
+    from orchestrator.ssp_files import open_ssp, read_ssd
+
+    system = read_ssd(open_ssp(str(packed_ssp), str(tmp_path / "ssp")))
+    fmus = FmuSystem(system, str(tmp_path))
+    _name, params = parameter_list(system, {}, None, None)
+    fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
+    try:
+        inside = 0.0
+        for s in fmus.slaves:  # time the FMU calls themselves through thin wrappers
+            fmu = s.fmu
+            for name in ("setReal", "doStep", "getReal"):
+                original = getattr(fmu, name)
+
+                def timed(*a, _f=original, **kw):
+                    nonlocal inside
+                    t0 = time.perf_counter()
+                    try:
+                        return _f(*a, **kw)
+                    finally:
+                        inside += time.perf_counter() - t0
+                setattr(fmu, name, timed)
+        n = 100
+        t0 = time.perf_counter()
+        for k in range(n):
+            fmus.step(k * 0.05, 0.05)
+        total = time.perf_counter() - t0
+    finally:
+        fmus.free()
+    overhead_us = (total - inside) / n * 1e6
+    print(f"master overhead {overhead_us:.1f} us/step of {total / n * 1e6:.0f} us/step")
+    assert overhead_us < 200.0  # includes the timing wrappers themselves (9 calls per step)
+
+
+def test_unknown_scenario_parameter_and_bad_values_are_user_errors(packed_ssp, tmp_path):
+    out = tmp_path / "r.csv"
+    cases = [
+        (dict(scenario="fig99"), "unknown scenario 'fig99'; known scenarios: fig03"),
+        (dict(start_values={"plant.slop": 0.3}), "plant has no parameter 'slop'; did you mean plant.slope"),
+        (dict(start_values={"vehicle.slope": 0.3}), "not <component>.<parameter>"),
+        (dict(start_values=[("plant.slope", "steep")]), "plant.slope='steep' is not a finite number"),
+        (dict(start_values=[("plant.seed", "1.5")]), "plant.seed='1.5' is not an integer"),
+        (dict(stop_time=0.0), "stop time 0.0 must be a finite number > 0"),
+        (dict(stop_time=-1.0), "must be a finite number > 0"),
+        (dict(stop_time=1.0, step_size=0.3), "not a whole number of communication steps"),
+        (dict(stop_time=1.0, output_interval=0.07), "output interval 0.07 s is not a whole number"),
+    ]
+    for kwargs, message in cases:
+        with pytest.raises(UserError, match=message.replace("(", r"\(").replace(".", r"\.")):
+            run_ssp(str(packed_ssp), output_file=str(out), monolithic=True, **kwargs)
+        assert list(tmp_path.iterdir()) == []  # nothing written, not even a partial file
+
+
+def test_unknown_parameter_is_caught_against_the_fmu_too(packed_ssp, tmp_path):
+    with pytest.raises(UserError, match="controller has no parameter 'R_x'"):
+        run_ssp(str(packed_ssp), start_values={"controller.R_x": 1.0}, output_file=str(tmp_path / "r.csv"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def _read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_interrupted_run_keeps_a_complete_partial_file_and_not_the_final_name(packed_ssp, tmp_path, monkeypatch):
+    import orchestrator.master as master
+    from auv_cosim import closed_loop
+
+    reference = _reference("fig07", 2.0, 0.05)
+    original = closed_loop.iterate_reference
+
+    def interrupted(*args, **kwargs):
+        for k, row in enumerate(original(*args, **kwargs)):
+            if k == 40:
+                raise KeyboardInterrupt
+            yield row
+
+    monkeypatch.setattr(closed_loop, "iterate_reference", interrupted)
+    out = tmp_path / "results" / "run.csv"
+    with pytest.raises(KeyboardInterrupt):
+        master.run_ssp(str(packed_ssp), stop_time=10.0, output_file=str(out), monolithic=True)
+    assert not out.exists()
+    header, table = _read_csv(str(out) + ".partial")
+    assert tuple(header) == COLUMNS and table.shape == (40, len(COLUMNS))
+    assert table[-1, 0] == pytest.approx(39 * 0.05)
+    assert np.allclose(table[:, 1:], np.column_stack([reference[c] for c in SIGNAL_NAMES])[:40], rtol=0, atol=1e-12)
+
+
+def test_completed_run_replaces_the_output_and_removes_the_partial(packed_ssp, tmp_path):
+    out = tmp_path / "run.csv"
+    out.write_text("old\n")
+    r = run_ssp(str(packed_ssp), stop_time=1.0, output_file=str(out), monolithic=True)
+    header, table = _read_csv(out)
+    assert tuple(header) == COLUMNS and table.shape == (21, len(COLUMNS))
+    assert np.array_equal(table[:, COLUMNS.index("altitude_error")], r["altitude_error"])  # repr round-trips
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+
+
+def test_collision_stops_with_exit_code_3_and_keeps_the_rows(packed_ssp, tmp_path):
+    out = tmp_path / "c.csv"
+    # Start 0.5 m above the 0.5 rad slope: the initial transient (about 1.5 m down) hits the floor.
+    start = {"plant.altitude_offset": -9.5}
+    with pytest.raises(CollisionError) as info:
+        run_ssp(str(packed_ssp), start_values=start, stop_time=30.0, output_file=str(out), monolithic=True)
+    assert info.value.exit_code == 3 and "kept in" in str(info.value)
+    _header, table = _read_csv(str(out) + ".partial")
+    altitude = table[:, COLUMNS.index("altitude")]
+    assert altitude[-1] <= 0.0 and np.all(altitude[:-1] > 0.0)
+    assert not out.exists()
