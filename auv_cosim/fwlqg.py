@@ -268,6 +268,10 @@ class FwLqgController:
         self.x_hat = prior + filt.L * self.innovation
         self.x3 = phi3 @ self.x3 + gamma3 * self.u_bar
         self.u_bar = float(self._k @ self.x_hat)
+        return self.wing_angle()
+
+    def wing_angle(self) -> float:
+        """beta = C3 x3_tilde + D3 u_bar (rad, unsaturated) for the current hidden state (Eq. 37)."""
         return float(self._c3 @ self.x3) + self._d3 * self.u_bar
 
     def get_state(self) -> tuple:
