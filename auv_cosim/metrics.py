@@ -20,6 +20,7 @@ Definitions (e = ``altitude_error`` = true y - y_d, m):
   ``convergence_time`` on (``nan`` if it never converges).
 * ``final_altitude_error``: e at the last sample (the steady offset).
 * ``max_abs_beta``: max |beta| of the applied (saturated) wing angle (rad).
+* ``rms_beta``: sqrt(mean beta^2) (rad), the size of the control action.
 * ``beta_total_variation_rate``: sum |beta_k+1 - beta_k| / duration (rad/s),
   the measure of the paper's "chattering" of beta (charts (h)).
 * ``beta_reversal_rate``: sign changes of the beta increment per second
@@ -57,6 +58,7 @@ METRIC_UNITS = {
     "rms_altitude_error_converged": "m",
     "final_altitude_error": "m",
     "max_abs_beta": "rad",
+    "rms_beta": "rad",
     "beta_total_variation_rate": "rad/s",
     "beta_reversal_rate": "1/s",
     "rms_w_estimation_error": "m/s",
@@ -127,6 +129,7 @@ def run_metrics(results: dict, band: float = DEFAULT_BAND, reversal_threshold: f
         "rms_altitude_error_converged": _rms(after),
         "final_altitude_error": float(e[-1]),
         "max_abs_beta": float(np.max(np.abs(beta))),
+        "rms_beta": _rms(beta),
         "beta_total_variation_rate": float(np.sum(np.abs(d_beta)) / duration),
         "beta_reversal_rate": reversals / duration,
         "min_altitude": float(np.min(results["altitude"])),

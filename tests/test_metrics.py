@@ -26,6 +26,7 @@ def test_step_sequence_hand_computed():
     assert m["rms_altitude_error_converged"] == pytest.approx(math.sqrt(0.30 / 8))
     assert m["final_altitude_error"] == 0.0
     assert m["max_abs_beta"] == pytest.approx(0.1)
+    assert m["rms_beta"] == pytest.approx(math.sqrt(4 * 0.01 / 11))
     assert m["beta_total_variation_rate"] == pytest.approx(0.8 / 10.0)
     assert m["beta_reversal_rate"] == pytest.approx(4 / 10.0)  # +.1 -.2 +.2 -.2 +.1
     assert m["min_altitude"] == pytest.approx(9.0)
@@ -44,6 +45,7 @@ def test_sine_wing_angle_total_variation_and_reversals():
     assert m["beta_total_variation_rate"] == pytest.approx(4 * amplitude * freq, rel=1e-9)
     assert m["beta_reversal_rate"] == pytest.approx(10 / 10.0)
     assert m["max_abs_beta"] == pytest.approx(amplitude)
+    assert m["rms_beta"] == pytest.approx(amplitude / math.sqrt(2), rel=1e-3)
     assert m["convergence_time"] == 0.0
 
 

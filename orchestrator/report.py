@@ -1,0 +1,771 @@
+"""The scenario-matrix report: run every scenario, compute its metrics, check the paper's claims.
+
+``auv-cosim report`` (or ``python -m orchestrator.report``) runs all
+``ssp/scenarios/*.ssv`` in parallel (``concurrent.futures.ProcessPoolExecutor``),
+computes :func:`auv_cosim.metrics.run_metrics` for each, checks each claim
+of Sections 5.2 and 6.2 / Appendix C against those numbers and writes
+``build/report/``: ``index.md`` (the page), ``metrics.csv``, one eight-chart
+figure per scenario in ``figures/`` (:func:`orchestrator.plotting.plot_run`) and, when :mod:`auv_cosim.design_curves`
+is available, the Figure 2 / Figure 6 controller-magnitude families.
+
+The same module stores and checks the regression references
+``tests/reference/<scenario>_ref.csv`` + ``_ref.opt`` (FMI cross-check layout):
+``python -m orchestrator.report --regenerate-references`` rewrites them.
+
+Every verdict threshold is stated on the page next to the numbers; a claim
+that does not hold is reported as such, never re-tuned.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as _dt
+import io
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time as _time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from auv_cosim.metrics import DEFAULT_BAND, METRIC_UNITS, run_metrics
+from auv_cosim.scenarios import DEFAULT_DIRECTORY, load_scenarios
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_OUTPUT = os.path.join(REPO_ROOT, "build", "report")
+REFERENCE_DIRECTORY = os.path.join(REPO_ROOT, "tests", "reference")
+
+#: Default run settings (CONTRIBUTING-HELPERS: not in the SSV files).
+DEFAULT_STOP_TIME = 100.0
+DEFAULT_STEP = 0.05
+
+#: Stored references: one row every REFERENCE_INTERVAL s, these columns, compared at REFERENCE_RELTOL.
+REFERENCE_INTERVAL = 0.5
+REFERENCE_RELTOL = 1e-6
+REFERENCE_COLUMNS = ("x_c", "z_c", "altitude_error", "beta", "nu", "u", "w", "q", "theta_c",
+                     "w_hat", "q_hat", "theta_hat", "k_hat", "f_hat")
+
+#: (linear estimator, EKF) figure pairs with identical plant and controller parameters.
+PAIRS = (("fig03", "fig07"), ("fig04", "fig08"), ("fig05", "fig09"),
+         ("fig12", "fig13"), ("fig14", "fig15"), ("fig16", "fig17"),
+         ("fig18", "fig19"), ("fig20", "fig21"), ("fig22", "fig23"),
+         ("fig24", "fig25"), ("fig26", "fig27"),
+         ("fig28", "fig29"), ("fig30", "fig31"),
+         ("fig32", "fig33"))
+
+#: Speed families: (estimator, floor) -> {u0: scenario}.
+SPEED_FAMILIES = {
+    ("linear", "line"): {1: "fig12", 2: "fig03", 3: "fig18"},
+    ("linear", "parabola"): {1: "fig14", 2: "fig04", 3: "fig20"},
+    ("linear", "sinusoid"): {1: "fig16", 2: "fig05", 3: "fig22"},
+    ("EKF", "line"): {1: "fig13", 2: "fig07", 3: "fig19"},
+    ("EKF", "parabola"): {1: "fig15", 2: "fig08", 3: "fig21"},
+    ("EKF", "sinusoid"): {1: "fig17", 2: "fig09", 3: "fig23"},
+}
+
+#: Verdict thresholds (stated on the page).
+SPEEDUP_MIN = 2.0            # "about 3x faster": counted as holding from 2x on
+DEVIATION_RATIO_MIN = 2.0    # "at least reduced by half"
+CHATTER_RATIO_MIN = 2.0      # "no more highly chattered": beta total variation rate at least halved
+SAME_DEVIATION_TOL = 0.2     # "maximal altitude deviations remain the same": within +-20 % of the u0 = 2 value
+
+#: The diagnostic variant: the same matrix with the plant's propeller pitch moment (Eq. 7) switched off.
+#: Neither the linear model (15) nor the EKF (26-28) models that constant pitch bias.
+DIAGNOSTIC_SUFFIX = "+no_prop_moment"
+DIAGNOSTIC_PLANT = {"propeller_pitch_moment": 0.0}
+
+HOLDS, PARTLY, FAILS, NOT_EVALUATED = "holds", "partly holds", "does not hold", "not evaluated"
+
+
+# ----------------------------------------------------------------------------------------------- running
+
+DEFAULT_SSP = os.path.join(REPO_ROOT, "build", "system.ssp")
+
+
+def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP,
+             cosim: bool = False, ssp_path: str = DEFAULT_SSP) -> dict:
+    """One closed-loop run of a scenario's parameter sets; ``{"time": ..., signal: ...}`` arrays.
+
+    ``cosim=False`` uses the in-process reference loop
+    (:func:`auv_cosim.closed_loop.run_reference`); ``cosim=True`` the FMU
+    co-simulation master (:func:`orchestrator.master.run_ssp` on ``ssp_path``,
+    built by ``auv-cosim build``) with every schema parameter given explicitly,
+    so nothing of the SSP's default scenario leaks in.  A run stopped by a
+    collision raises :class:`auv_cosim.faults.RunStopped` (reference loop: with
+    ``.results`` up to that instant).
+    """
+    if cosim:
+        from auv_cosim.parameters import coerce
+        from orchestrator.master import run_ssp  # imported lazily: only the --cosim path needs FMUs
+
+        start_values = [(f"{c}.{p}", v) for c in ("plant", "estimator", "controller")
+                        for p, v in coerce(c, values[c]).items()]
+        result = run_ssp(ssp_path, start_values=start_values, stop_time=stop_time, step_size=step, progress=False)
+        return {name: np.asarray(column) for name, column in result.items()}
+    from auv_cosim.closed_loop import run_reference
+
+    return run_reference(values["plant"], values["estimator"], values["controller"], stop_time, step)
+
+
+@dataclass
+class Outcome:
+    """One scenario's run: its signals (or the error that stopped it) and the wall time.
+
+    ``stopped`` names an early stop (collision with the floor) whose results up
+    to that instant are kept in ``results``; ``error`` a run with no results.
+    """
+
+    name: str
+    results: dict | None
+    error: str | None
+    seconds: float
+    figure: str | None = None
+    stopped: str | None = None
+
+
+def _run_one(task) -> Outcome:
+    name, values, stop_time, step, cosim, ssp_path, figure_path, caption = task
+    from auv_cosim.faults import RunStopped
+
+    t0 = _time.perf_counter()
+    stopped = None
+    try:
+        results = simulate(values, stop_time, step, cosim, ssp_path)
+    except RunStopped as exc:  # a collision is a result (e.g. Fig. 32), keep the run up to it
+        if exc.results is None or len(exc.results["time"]) < 2:
+            return Outcome(name, None, f"{type(exc).__name__}: {exc}", _time.perf_counter() - t0)
+        results, stopped = exc.results, str(exc)
+    except Exception as exc:  # a failing scenario is a finding for the page, not a crash of the report
+        return Outcome(name, None, f"{type(exc).__name__}: {exc}".splitlines()[0], _time.perf_counter() - t0)
+    figure = None
+    if figure_path:
+        from orchestrator.plotting import plot_run
+
+        plot_run(results, figure_path, f"{name}: {caption}" + (f" [{stopped}]" if stopped else ""))
+        figure = figure_path
+    return Outcome(name, results, None, _time.perf_counter() - t0, figure, stopped)
+
+
+def run_matrix(scenarios: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP,
+               workers: int = 2, cosim: bool = False, figure_dir: str | None = None,
+               ssp_path: str = DEFAULT_SSP) -> dict:
+    """Run ``{name: (description, values)}`` on ``workers`` processes; ``{name: Outcome}``."""
+    tasks = [(name, values, stop_time, step, cosim, ssp_path,
+              os.path.join(figure_dir, f"{name}.png") if figure_dir and DIAGNOSTIC_SUFFIX not in name else None,
+              description)
+             for name, (description, values) in scenarios.items()]
+    if workers <= 1:
+        outcomes = [_run_one(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            outcomes = list(pool.map(_run_one, tasks))
+    return {o.name: o for o in outcomes}
+
+
+# ---------------------------------------------------------------------------------------------- plotting
+
+def _atomic_savefig(fig, path: str) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".png.tmp")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=80, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _atomic_write_text(path: str, text: str) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def design_curve_figures(outdir: str) -> list[tuple[str, str]]:
+    """Figure 2 and Figure 6 families from :mod:`auv_cosim.design_curves`, if that module exists.
+
+    Returns ``[(caption, relative path)]``; empty when the module is missing
+    (the page then says so).
+    """
+    try:
+        from auv_cosim import design_curves
+    except ImportError:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made = []
+    for fig_no, func_name in ((2, "figure2_family"), (6, "figure6_family")):
+        func = getattr(design_curves, func_name, None)
+        if func is None:
+            continue
+        fig = func()
+        if not hasattr(fig, "savefig"):  # a family of curves rather than a figure
+            continue
+        rel = f"figures/figure{fig_no}_controller_magnitude.png"
+        _atomic_savefig(fig, os.path.join(outdir, rel))
+        plt.close(fig)
+        made.append((f"Figure {fig_no}", rel))
+    return made
+
+
+# ---------------------------------------------------------------------------------------------- claims
+
+@dataclass
+class Claim:
+    """One claim of the paper, our numbers, and the verdict."""
+
+    title: str
+    paper: str
+    figures: str
+    verdict: str
+    summary: str
+    header: tuple = ()
+    rows: list = field(default_factory=list)
+    why: str = ""
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return "-"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, float) and math.isinf(x):
+        return "never" if x > 0 else "-inf"
+    if isinstance(x, float) and math.isnan(x):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b for positive quantities, with inf/0 handled as the limits they are."""
+    if math.isinf(a) and math.isinf(b):
+        return math.nan
+    if b == 0.0:
+        return math.inf if a > 0.0 else math.nan
+    return a / b
+
+
+def _verdict(flags: list[bool]) -> str:
+    if not flags:
+        return NOT_EVALUATED
+    if all(flags):
+        return HOLDS
+    return PARTLY if any(flags) else FAILS
+
+
+def _available(metrics: dict, *names) -> bool:
+    return all(n in metrics for n in names)
+
+
+def evaluate_claims(metrics: dict, band: float = DEFAULT_BAND) -> list[Claim]:
+    """Check the paper's claims on ``{scenario: run_metrics(...)}``; scenarios missing are skipped."""
+    claims = []
+    pairs = [(a, b) for a, b in PAIRS if _available(metrics, a, b)]
+
+    # 1. EKF converges about three times faster (Sec. 6.2, Figs. 7-9 vs 3-5; all pairs checked)
+    rows, flags = [], []
+    for lin, ekf in pairs:
+        tl, te = metrics[lin]["convergence_time"], metrics[ekf]["convergence_time"]
+        speedup = _ratio(tl, te)
+        ok = (math.isinf(tl) and math.isfinite(te)) or (not math.isnan(speedup) and speedup >= SPEEDUP_MIN)
+        flags.append(ok)
+        shown = ("linear never converges" if math.isinf(tl) else
+                 "EKF never leaves the band" if te == 0.0 else _fmt(speedup))
+        rows.append((f"{lin} / {ekf}", _fmt(tl), _fmt(te), shown, "yes" if ok else "no"))
+    finite = [_ratio(metrics[a]["convergence_time"], metrics[b]["convergence_time"]) for a, b in pairs]
+    finite = [r for r in finite if math.isfinite(r)]
+    med = f"median finite speed-up {statistics.median(finite):.2f}x" if finite else "no finite speed-up"
+    claims.append(Claim(
+        "EKF convergence about 3x faster", "the time for convergence is much shorter (approximately three times)",
+        "7-9 vs 3-5 (Sec. 6.2); all 14 pairs checked", _verdict(flags),
+        f"{sum(flags)}/{len(flags)} pairs at least {SPEEDUP_MIN:g}x faster; {med}",
+        ("pair (linear / EKF)", f"t_conv linear (s)", "t_conv EKF (s)", "speed-up", f">= {SPEEDUP_MIN:g}x"), rows,
+        f"Convergence: |y - y_d| <= {band:g} m from then on. 'never' = still outside the band at the end; "
+        "t_conv = 0: never left the band (speed-up infinite)."))
+
+    # 2. maximum altitude deviation at least halved
+    rows, flags = [], []
+    for lin, ekf in pairs:
+        ml, me = metrics[lin]["max_abs_altitude_error"], metrics[ekf]["max_abs_altitude_error"]
+        r = _ratio(ml, me)
+        flags.append(r >= DEVIATION_RATIO_MIN)
+        rows.append((f"{lin} / {ekf}", _fmt(ml), _fmt(me), _fmt(r), "yes" if flags[-1] else "no"))
+    lower = sum(1 for a, b in pairs if metrics[b]["max_abs_altitude_error"] < metrics[a]["max_abs_altitude_error"])
+    claims.append(Claim(
+        "Maximum altitude deviation at least halved with the EKF",
+        "the maximal altitude from skidding effects is at least reduced by half",
+        "7-9 vs 3-5 (Sec. 6.2); all pairs checked", _verdict(flags),
+        f"halved in {sum(flags)}/{len(flags)} pairs; lower with the EKF in {lower}/{len(pairs)}",
+        ("pair", "max|y-y_d| linear (m)", "max|y-y_d| EKF (m)", "ratio", ">= 2"), rows))
+
+    # 3. no chattering of beta with the EKF
+    rows, flags = [], []
+    for lin, ekf in pairs:
+        vl, ve = metrics[lin]["beta_total_variation_rate"], metrics[ekf]["beta_total_variation_rate"]
+        rl, re_ = metrics[lin]["beta_reversal_rate"], metrics[ekf]["beta_reversal_rate"]
+        r = _ratio(vl, ve)
+        flags.append(r >= CHATTER_RATIO_MIN)
+        rows.append((f"{lin} / {ekf}", _fmt(vl), _fmt(ve), _fmt(r), _fmt(rl), _fmt(re_), "yes" if flags[-1] else "no"))
+    claims.append(Claim(
+        "No chattering of beta with the EKF", "the control signal input on charts (h) is no more highly chattered",
+        "7-9 vs 3-5 (Sec. 6.2); all pairs checked", _verdict(flags),
+        f"beta total variation per second at least halved in {sum(flags)}/{len(flags)} pairs",
+        ("pair", "TV(beta)/s linear (rad/s)", "TV(beta)/s EKF", "ratio", "reversals/s linear", "reversals/s EKF",
+         ">= 2"), rows,
+        "Chattering measured as the total variation of beta per second, sum|beta_k+1 - beta_k| / T; "
+        "reversals/s counts sign changes of the beta increment."))
+
+    # 4. convergence with beta saturated at 10 deg (Figs. 24-27)
+    rows, flags = [], []
+    for name in ("fig24", "fig25", "fig26", "fig27"):
+        if name not in metrics:
+            continue
+        m = metrics[name]
+        ok = math.isfinite(m["convergence_time"]) and m["min_altitude"] > 0.0
+        flags.append(ok)
+        rows.append((name, _fmt(math.degrees(m["max_abs_beta"])), _fmt(m["convergence_time"]),
+                     _fmt(m["final_altitude_error"]), _fmt(m["min_altitude"]), "yes" if ok else "no"))
+    claims.append(Claim(
+        "Convergence with beta saturated at 10 deg",
+        "saturations on wings turning do not prevent from converging", "24-27 (Sec. 5.2, 6.2, App. C.3)",
+        _verdict(flags), f"{sum(flags)}/{len(flags)} saturated runs converge into the band",
+        ("scenario", "max|beta| (deg)", "t_conv (s)", "final y-y_d (m)", "min altitude (m)", "converged"), rows,
+        f"Converged: inside the {band:g} m band before the end of the run and no floor contact."))
+
+    # 5. higher u0: faster convergence, smaller control action, same maximum deviation
+    rows, f_conv, f_rms, f_max, f_dev, skipped = [], [], [], [], [], []
+    for (est, floor), fam in SPEED_FAMILIES.items():
+        if not _available(metrics, *fam.values()):
+            continue
+        tc = [metrics[fam[u]]["convergence_time"] for u in (1, 2, 3)]
+        rms = [metrics[fam[u]]["rms_beta"] for u in (1, 2, 3)]
+        act = [metrics[fam[u]]["max_abs_beta"] for u in (1, 2, 3)]
+        dev = [metrics[fam[u]]["max_abs_altitude_error"] for u in (1, 2, 3)]
+        if all(t == 0.0 for t in tc):  # never left the band at any speed: nothing to compare
+            c_txt = "n/a (never leaves the band)"
+            skipped.append(f"{est}, {floor}")
+        else:
+            c_ok = tc[0] > tc[1] > tc[2]
+            f_conv.append(c_ok)
+            c_txt = "yes" if c_ok else "no"
+        r_ok = rms[0] > rms[1] > rms[2]
+        a_ok = act[0] > act[1] > act[2]
+        d_ok = all(abs(d - dev[1]) <= SAME_DEVIATION_TOL * dev[1] for d in dev)
+        f_rms.append(r_ok)
+        f_max.append(a_ok)
+        f_dev.append(d_ok)
+        rows.append((f"{est}, {floor} ({fam[1]}, {fam[2]}, {fam[3]})",
+                     " / ".join(_fmt(x) for x in tc), c_txt,
+                     " / ".join(_fmt(math.degrees(x)) for x in rms), "yes" if r_ok else "no",
+                     " / ".join(_fmt(math.degrees(x)) for x in act), "yes" if a_ok else "no",
+                     " / ".join(_fmt(x) for x in dev), "yes" if d_ok else "no"))
+    parts = (("faster convergence", f_conv), ("lower RMS beta", f_rms), ("lower max|beta|", f_max),
+             ("same maximum deviation", f_dev))
+    claims.append(Claim(
+        "Higher u0: faster convergence, smaller control action, about the same maximum deviation",
+        "the time of convergence is shorter for increasing velocities, while the control actions are lowered ... "
+        "the maximal altitude deviations remain the same",
+        "12-23 vs 3-9 (Sec. 5.2, 6.2, App. C.1-C.2)", _verdict(f_conv + f_rms + f_max + f_dev),
+        "; ".join(f"{k}: {_verdict(f)} ({sum(f)}/{len(f)})" for k, f in parts),
+        ("family (u0 = 1, 2, 3 m/s)", "t_conv (s)", "decreasing", "RMS beta (deg)", "decreasing",
+         "max|beta| (deg)", "decreasing", "max|y-y_d| (m)", f"within {SAME_DEVIATION_TOL:.0%} of u0=2"), rows,
+        "Control action measured two ways, RMS beta over the run and max|beta| (the initial response to the "
+        "floor); 'lowered' means strictly decreasing over u0 = 1, 2, 3 m/s."
+        + (f" Not counted for convergence: {', '.join(skipped)}." if skipped else "")))
+
+    # 6. halved hydrodynamic coefficients: linear fails, EKF holds (Figs. 32-33)
+    if _available(metrics, "fig32", "fig33"):
+        lin, ekf = metrics["fig32"], metrics["fig33"]
+        lin_fails = math.isinf(lin["convergence_time"]) or lin["min_altitude"] <= 0.0
+        ekf_holds = math.isfinite(ekf["convergence_time"]) and ekf["min_altitude"] > 0.0
+        rows = [(n, _fmt(m["convergence_time"]), _fmt(m["max_abs_altitude_error"]), _fmt(m["min_altitude"]),
+                 _fmt(math.degrees(m["max_abs_beta"])), _fmt(m["rms_w_estimation_error"]))
+                for n, m in (("fig32 (linear)", lin), ("fig33 (EKF)", ekf))]
+        claims.append(Claim(
+            "Halved coefficients: the linear design fails, the EKF design holds",
+            "the controller does no more ensure convergence (Fig. 32) ... robust with respect to uncertainties "
+            "on hydrodynamic coefficients (Fig. 33)", "32-33 (Sec. 5.2, 6.2, App. C.5)",
+            _verdict([lin_fails, ekf_holds]),
+            f"linear {'fails' if lin_fails else 'does not fail'}; EKF {'holds' if ekf_holds else 'does not hold'}",
+            ("scenario", "t_conv (s)", "max|y-y_d| (m)", "min altitude (m)", "max|beta| (deg)", "RMS w err (m/s)"),
+            rows, "Fails: never inside the band at the end, or floor contact (min altitude <= 0)."))
+
+    # 7. initial offset: EKF shorter convergence and smaller maximum deviation (Figs. 28-31)
+    rows, flags = [], []
+    for lin, ekf in (("fig28", "fig29"), ("fig30", "fig31")):
+        if not _available(metrics, lin, ekf):
+            continue
+        a, b = metrics[lin], metrics[ekf]
+        ok = b["convergence_time"] < a["convergence_time"] and b["max_abs_altitude_error"] < a["max_abs_altitude_error"]
+        flags.append(ok)
+        rows.append((f"{lin} / {ekf}", _fmt(a["convergence_time"]), _fmt(b["convergence_time"]),
+                     _fmt(a["max_abs_altitude_error"]), _fmt(b["max_abs_altitude_error"]), "yes" if ok else "no"))
+    claims.append(Claim(
+        "Initial altitude offset: the EKF converges sooner with a smaller maximum deviation",
+        "the LQG/LTR+EKF controller behaves much better with shorter time of convergence ... and mainly "
+        "significant lesser maximum altitude deviations", "28-31 (Sec. 6.2, App. C.4)", _verdict(flags),
+        f"{sum(flags)}/{len(flags)} pairs", ("pair", "t_conv linear", "t_conv EKF", "max dev linear (m)",
+                                              "max dev EKF (m)", "both better"), rows))
+
+    # 8. better estimate of f with the EKF
+    rows, flags = [], []
+    for lin, ekf in pairs:
+        fl, fe = metrics[lin]["rms_f_estimation_error"], metrics[ekf]["rms_f_estimation_error"]
+        flags.append(fe < fl)
+        rows.append((f"{lin} / {ekf}", _fmt(fl), _fmt(fe), "yes" if flags[-1] else "no"))
+    claims.append(Claim(
+        "Better estimate of f with the EKF", "there is a lesser deviation of f_hat ... which then fits better the "
+        "real value", "7-9 vs 3-5 (Sec. 6.2)", _verdict(flags), f"RMS(f - f_hat) lower in {sum(flags)}/{len(flags)} pairs",
+        ("pair", "RMS f err linear (rad/s)", "RMS f err EKF (rad/s)", "EKF lower"), rows))
+
+    # 9. control actions much lowered with the EKF at identical velocities
+    rows, flags = [], []
+    for lin, ekf in pairs:
+        bl, be = metrics[lin]["max_abs_beta"], metrics[ekf]["max_abs_beta"]
+        rl, re_ = metrics[lin]["rms_beta"], metrics[ekf]["rms_beta"]
+        flags.append(be < bl and re_ < rl)
+        rows.append((f"{lin} / {ekf}", _fmt(math.degrees(bl)), _fmt(math.degrees(be)),
+                     _fmt(math.degrees(rl)), _fmt(math.degrees(re_)), "yes" if flags[-1] else "no"))
+    claims.append(Claim(
+        "Smaller control action with the EKF than with the linear estimator",
+        "if compared to the strictly LQG/LTR linear controller results obtained at identical velocities, the "
+        "resulting control actions are much lowered", "7-9, 13-23 (Sec. 6.2)", _verdict(flags),
+        f"max|beta| and RMS beta both lower in {sum(flags)}/{len(flags)} pairs",
+        ("pair", "max|beta| lin (deg)", "max|beta| EKF (deg)", "RMS beta lin (deg)", "RMS beta EKF (deg)", "lower"),
+        rows))
+    return claims
+
+
+# ------------------------------------------------------------------------------------------------ page
+
+def _cell(value) -> str:
+    return str(value).replace("|", "\\|")  # a bare | would split the Markdown cell
+
+
+def _md_table(header, rows) -> str:
+    out = ["| " + " | ".join(_cell(h) for h in header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+    out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(out)
+
+
+PAIR_METRICS = ("max_abs_altitude_error", "rms_altitude_error", "convergence_time", "rms_altitude_error_converged",
+                "final_altitude_error", "max_abs_beta", "rms_beta", "beta_total_variation_rate",
+                "rms_w_estimation_error", "rms_q_estimation_error", "rms_theta_estimation_error",
+                "rms_f_estimation_error", "min_altitude")
+
+
+def render_page(scenarios: dict, outcomes: dict, metrics: dict, claims: list, settings: dict,
+                design_figures: list, diagnostic: dict | None = None, diagnostic_claims: list | None = None) -> str:
+    """The Markdown page of the report."""
+    lines = [
+        "# Scenario-matrix report: the paper's claims against our runs", "",
+        f"Generated {settings['generated']} by `{settings['command']}` in {settings['wall_time']:.0f} s "
+        f"({settings['workers']} worker processes).", "",
+        f"- Simulation path: **{settings['path']}**",
+        f"- Stop time {settings['stop_time']:g} s, communication step {settings['step']:g} s, "
+        "all scenarios from `ssp/scenarios/*.ssv`.",
+        f"- Convergence band: |y - y_d| <= {settings['band']:g} m (absolute, true altitude) from the convergence "
+        "time to the end of the run.",
+        "- Figure captions print A_d = -1 for Figs. 7, 8, 27 and 32 but -.1 everywhere else and say the "
+        "parameters are identical to the linear runs; all scenarios use A_d = -0.1.", "",
+        "## Claims", "",
+    ]
+    lines.append(_md_table(("claim", "paper's figures", "our numbers", "verdict"),
+                           [(c.title, c.figures, c.summary, f"**{c.verdict}**") for c in claims]))
+    lines.append("")
+    for i, c in enumerate(claims, 1):
+        lines += [f"### {i}. {c.title} — {c.verdict}", "", f"Paper: \"{c.paper}\" (Figs. {c.figures}).", ""]
+        if c.rows:
+            lines += [_md_table(c.header, c.rows), ""]
+        if c.why:
+            lines += [c.why, ""]
+    stopped = {n: o.stopped for n, o in outcomes.items() if o.stopped}
+    if stopped:
+        lines += ["## Runs stopped by floor contact", "",
+                  "A true altitude <= 0 stops a run (auv_cosim.faults); its metrics cover the run up to that instant.",
+                  "", _md_table(("scenario", "stop"), sorted(stopped.items())), ""]
+    failed = {n: o.error for n, o in outcomes.items() if o.error}
+    if failed:
+        lines += ["## Scenarios that did not run", "",
+                  _md_table(("scenario", "error"), [(n, e.replace("|", "\\|")) for n, e in sorted(failed.items())]), ""]
+
+    if diagnostic_claims:
+        lines += ["## Why: the same matrix without the propeller pitch moment", "",
+                  "The plant keeps the paper's propeller pitch moment -rho |nu| nu D_p^5 K_Q(J) of Eq. (7), a "
+                  "constant pitch bias of about -17 N m at u0 = 2 m/s that neither the linear model (15) nor the "
+                  "EKF (26)-(28) contains, and the disturbance model (A_d = -0.1) has no integrator to remove it. "
+                  "The whole matrix was run a second time with `plant.propeller_pitch_moment = 0` (nothing else "
+                  "changed) to show what that bias costs:", ""]
+        by_title = {c.title: c for c in diagnostic_claims}
+        lines.append(_md_table(("claim", "verdict (paper's plant)", "verdict (no propeller pitch moment)",
+                                "numbers without it"),
+                               [(c.title, c.verdict, by_title[c.title].verdict if c.title in by_title else "-",
+                                 by_title[c.title].summary if c.title in by_title else "-") for c in claims]))
+        lines += ["", _md_table(("scenario", "final y-y_d (m)", "without", "t_conv (s)", "without",
+                                 "RMS f err (rad/s)", "without"),
+                                [(n, _fmt(m["final_altitude_error"]), _fmt(diagnostic[n]["final_altitude_error"]),
+                                  _fmt(m["convergence_time"]), _fmt(diagnostic[n]["convergence_time"]),
+                                  _fmt(m["rms_f_estimation_error"]), _fmt(diagnostic[n]["rms_f_estimation_error"]))
+                                 for n, m in metrics.items() if n in diagnostic]), ""]
+    lines += ["## Linear estimator vs EKF, side by side", "",
+              "Same plant and controller parameters in each pair; only the estimator differs.", ""]
+    header = ("metric", "unit")
+    for lin, ekf in PAIRS:
+        if not _available(metrics, lin, ekf):
+            continue
+        rows = [(k, METRIC_UNITS[k], _fmt(metrics[lin][k], 4), _fmt(metrics[ekf][k], 4)) for k in PAIR_METRICS]
+        lines += [f"**{lin} (linear) vs {ekf} (EKF)** — {scenarios[lin][0].split(':', 1)[1].split(', LQG')[0].strip()}",
+                  "", _md_table(header + (lin, ekf), rows), ""]
+
+    lines += ["## All scenarios", ""]
+    rows = []
+    for name, (description, _v) in scenarios.items():
+        m = metrics.get(name)
+        o = outcomes.get(name)
+        fig = f"[figure](figures/{name}.png)" if o and o.figure else "-"
+        if m is None:
+            rows.append((name, description, "failed", "", "", "", "", fig))
+            continue
+        if o and o.stopped:
+            fig += " (hit the floor)"
+        rows.append((name, description, _fmt(m["max_abs_altitude_error"]), _fmt(m["rms_altitude_error"]),
+                     _fmt(m["convergence_time"]), _fmt(math.degrees(m["max_abs_beta"])),
+                     _fmt(m["min_altitude"]), fig))
+    lines += [_md_table(("scenario", "caption", "max|y-y_d| (m)", "RMS (m)", "t_conv (s)", "max|beta| (deg)",
+                         "min altitude (m)", "charts"), rows), "",
+              "Eight charts per scenario: (a) trajectory, (b) altitude deviation, (c) w, (d) q, (e) theta, "
+              "(f) k, (g) f, (h) beta; estimates dashed.", ""]
+    lines += ["## Controller magnitude families (Figures 2 and 6)", ""]
+    if design_figures:
+        for caption, rel in design_figures:
+            lines += [f"![{caption}]({rel})", ""]
+    else:
+        lines += ["Not drawn: `auv_cosim.design_curves` (figure2_family / figure6_family returning a matplotlib "
+                  "figure) is not available in this checkout.", ""]
+    lines += ["All metrics of every scenario: [metrics.csv](metrics.csv).", ""]
+    return "\n".join(lines)
+
+
+def metrics_csv(metrics: dict) -> str:
+    buf = io.StringIO()
+    keys = ["band"] + list(METRIC_UNITS)
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["scenario"] + keys)
+    for name, m in metrics.items():
+        writer.writerow([name] + [repr(m[k]) for k in keys])
+    return buf.getvalue()
+
+
+def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIRECTORY,
+                 stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
+                 cosim: bool = False, band: float = DEFAULT_BAND, only: list | None = None,
+                 figures: bool = True, command: str = "auv-cosim report", diagnose: bool = True,
+                 ssp_path: str = DEFAULT_SSP) -> dict:
+    """Run the matrix and write ``output/index.md``, ``metrics.csv``, ``figures/``; returns a summary."""
+    t0 = _time.perf_counter()
+    scenarios = load_scenarios(scenario_dir)
+    if only:
+        unknown = sorted(set(only) - set(scenarios))
+        if unknown:
+            raise ValueError(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(scenarios)}")
+        scenarios = {n: scenarios[n] for n in scenarios if n in only}
+    figure_dir = os.path.join(output, "figures") if figures else None
+    to_run = dict(scenarios)
+    if diagnose:
+        for name, (description, values) in scenarios.items():
+            variant = {c: dict(v) for c, v in values.items()}
+            variant["plant"].update(DIAGNOSTIC_PLANT)
+            to_run[name + DIAGNOSTIC_SUFFIX] = (description + " [propeller pitch moment off]", variant)
+    if cosim and not os.path.exists(ssp_path):
+        raise ValueError(f"--cosim needs {ssp_path}; build it with `auv-cosim build`")
+    outcomes = run_matrix(to_run, stop_time, step, workers, cosim, figure_dir, ssp_path)
+    all_metrics = {n: run_metrics(o.results, band=band) for n, o in outcomes.items() if o.results is not None}
+    metrics = {n: m for n, m in all_metrics.items() if not n.endswith(DIAGNOSTIC_SUFFIX)}
+    diagnostic = {n[: -len(DIAGNOSTIC_SUFFIX)]: m for n, m in all_metrics.items() if n.endswith(DIAGNOSTIC_SUFFIX)}
+    outcomes_main = {n: o for n, o in outcomes.items() if not n.endswith(DIAGNOSTIC_SUFFIX)}
+    claims = evaluate_claims(metrics, band)
+    diagnostic_claims = evaluate_claims(diagnostic, band) if diagnose else []
+    design_figures = design_curve_figures(output) if figures else []
+    settings = {
+        "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": command, "workers": workers, "stop_time": stop_time, "step": step, "band": band,
+        "path": "FMU co-simulation (orchestrator.master.run_ssp)" if cosim
+        else "in-process reference loop (auv_cosim.closed_loop.run_reference)",
+        "wall_time": _time.perf_counter() - t0,
+    }
+    _atomic_write_text(os.path.join(output, "metrics.csv"), metrics_csv(all_metrics))
+    _atomic_write_text(os.path.join(output, "index.md"),
+                       render_page(scenarios, outcomes_main, metrics, claims, settings, design_figures,
+                                   diagnostic, diagnostic_claims))
+    return {"output": output, "metrics": metrics, "claims": claims, "outcomes": outcomes_main,
+            "diagnostic_metrics": diagnostic, "diagnostic_claims": diagnostic_claims,
+            "seconds": _time.perf_counter() - t0}
+
+
+# ------------------------------------------------------------------------------------------ references
+
+def downsample(results: dict, interval: float = REFERENCE_INTERVAL, columns=REFERENCE_COLUMNS) -> dict:
+    """Rows of ``results`` at multiples of ``interval`` (s), by integer step counting."""
+    t = np.asarray(results["time"])
+    step = float(t[1] - t[0])
+    stride = int(round(interval / step))
+    if stride < 1 or abs(stride * step - interval) > 1e-9:
+        raise ValueError(f"reference interval {interval} s is not a whole number of steps of {step} s")
+    out = {"time": t[::stride]}
+    out.update({c: np.asarray(results[c])[::stride] for c in columns})
+    return out
+
+
+def write_reference(directory: str, name: str, results: dict, stop_time: float, step: float,
+                    interval: float = REFERENCE_INTERVAL, reltol: float = REFERENCE_RELTOL) -> None:
+    """``<name>_ref.csv`` (downsampled trajectory) and ``<name>_ref.opt`` (StartTime, StopTime, StepSize, RelTol)."""
+    ref = downsample(results, interval)
+    cols = list(ref)
+    buf = io.StringIO()
+    buf.write(",".join(f'"{c}"' for c in cols) + "\n")
+    for row in zip(*(ref[c] for c in cols)):
+        buf.write(",".join(repr(float(x)) for x in row) + "\n")
+    _atomic_write_text(os.path.join(directory, f"{name}_ref.csv"), buf.getvalue())
+    _atomic_write_text(os.path.join(directory, f"{name}_ref.opt"),
+                       f"StartTime, 0.0\nStopTime, {stop_time!r}\nStepSize, {step!r}\nRelTol, {reltol!r}\n")
+
+
+def read_reference(directory: str, name: str) -> tuple[dict, dict]:
+    """``(options, columns)`` of a stored reference: options from the .opt, columns as arrays."""
+    opts = {}
+    with open(os.path.join(directory, f"{name}_ref.opt")) as fh:
+        for line in fh:
+            if line.strip():
+                key, _, value = line.partition(",")
+                opts[key.strip()] = float(value)
+    with open(os.path.join(directory, f"{name}_ref.csv")) as fh:
+        header = [h.strip().strip('"') for h in fh.readline().split(",")]
+        data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    return opts, {h: data[:, i] for i, h in enumerate(header)}
+
+
+def reference_mismatch(results: dict, reference: dict, reltol: float) -> list[str]:
+    """Columns where |run - reference| > reltol (1 + max|reference column|), with the worst sample."""
+    interval = float(reference["time"][1] - reference["time"][0])
+    run = downsample(results, interval, [c for c in reference if c != "time"])
+    bad = []
+    if run["time"].shape != reference["time"].shape or not np.allclose(run["time"], reference["time"], atol=1e-9):
+        return ["time grid differs"]
+    for c, ref in reference.items():
+        tol = reltol * (1.0 + float(np.max(np.abs(ref))))
+        err = np.abs(run[c] - ref)
+        if not np.all(err <= tol):  # also catches nan
+            k = int(np.nanargmax(err)) if np.any(np.isfinite(err)) else 0
+            bad.append(f"{c}: |diff| {err[k]:.3g} > {tol:.3g} at t={reference['time'][k]:g} s")
+    return bad
+
+
+def regenerate_references(directory: str = REFERENCE_DIRECTORY, scenario_dir: str = DEFAULT_DIRECTORY,
+                          stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
+                          only: list | None = None) -> list[str]:
+    """Rewrite the stored references from the in-process reference run; returns the scenario names written."""
+    scenarios = load_scenarios(scenario_dir)
+    if only:
+        scenarios = {n: v for n, v in scenarios.items() if n in only}
+    outcomes = run_matrix(scenarios, stop_time, step, workers)
+    written = []
+    for name, o in outcomes.items():
+        if o.results is None:
+            continue  # e.g. a design that does not build yet: no reference to store
+        # a run stopped by a collision is stored up to the collision (the test expects the same stop)
+        write_reference(directory, name, o.results, stop_time, step)
+        written.append(name)
+    return written
+
+
+# ---------------------------------------------------------------------------------------------- command
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--output", "-o", default=DEFAULT_OUTPUT, help="report directory (default build/report)")
+    parser.add_argument("--scenarios", default=DEFAULT_DIRECTORY, metavar="DIR", help="directory of scenario SSV files")
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenarios")
+    parser.add_argument("--stop-time", type=float, default=DEFAULT_STOP_TIME, help="stop time in s (default 100)")
+    parser.add_argument("--step", type=float, default=DEFAULT_STEP, help="communication step in s (default 0.05)")
+    parser.add_argument("--band", type=float, default=DEFAULT_BAND, help="convergence band on |y - y_d| in m")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--cosim", action="store_true", help="run the FMU co-simulation instead of the reference loop")
+    parser.add_argument("--ssp", default=DEFAULT_SSP, help="system.ssp for --cosim (default build/system.ssp)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the per-scenario figures")
+    parser.add_argument("--no-diagnostics", action="store_true",
+                        help="skip the second run of the matrix without the propeller pitch moment")
+    parser.add_argument("--regenerate-references", action="store_true",
+                        help="rewrite tests/reference/<scenario>_ref.{csv,opt} instead of writing the report")
+
+
+def _command_line() -> str:
+    prog = "auv-cosim" if os.path.basename(sys.argv[0]) == "auv-cosim" else "python -m orchestrator.report"
+    return " ".join([prog] + sys.argv[1:])
+
+
+def run_from_args(args) -> int:
+    from orchestrator.errors import UserError
+
+    if not (math.isfinite(args.stop_time) and args.stop_time > 0):
+        raise UserError(f"--stop-time {args.stop_time!r} must be > 0 s")
+    if not (math.isfinite(args.step) and 0 < args.step <= args.stop_time):
+        raise UserError(f"--step {args.step!r} must be > 0 s and <= the stop time")
+    if not (math.isfinite(args.band) and args.band > 0):
+        raise UserError(f"--band {args.band!r} must be > 0 m")
+    if args.workers < 1:
+        raise UserError(f"--workers {args.workers!r} must be >= 1")
+    try:
+        if args.regenerate_references:
+            written = regenerate_references(REFERENCE_DIRECTORY, args.scenarios, args.stop_time, args.step,
+                                            args.workers, args.only)
+            print(f"wrote {len(written)} references to {os.path.relpath(REFERENCE_DIRECTORY)}")
+            return 0
+        summary = build_report(args.output, args.scenarios, args.stop_time, args.step, args.workers, args.cosim,
+                               args.band, args.only, not args.no_figures, diagnose=not args.no_diagnostics, ssp_path=args.ssp,
+                               command=_command_line())
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    except ImportError as exc:
+        if args.cosim:
+            raise UserError(f"--cosim needs orchestrator.master.run_ssp, which is not available: {exc}") from None
+        raise
+    failed = [n for n, o in summary["outcomes"].items() if o.error]
+    print(f"report written to {os.path.join(summary['output'], 'index.md')} in {summary['seconds']:.0f} s"
+          + (f"; {len(failed)} scenario(s) failed: {', '.join(failed)}" if failed else ""))
+    for c in summary["claims"]:
+        print(f"  {c.verdict:>14}: {c.title} ({c.summary})")
+    return 0
+
+
+def main(argv=None) -> int:
+    from orchestrator.errors import UserError
+
+    parser = argparse.ArgumentParser(prog="python -m orchestrator.report", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run_from_args(args)
+    except UserError as exc:
+        sys.stderr.write(f"report: error: {exc}\n")
+        return exc.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
