@@ -37,7 +37,8 @@ def scenarios():
 
 def test_every_figure_and_the_fw_designs_are_present(scenarios):
     expected = {f"fig{n:02d}" for n in PAPER_MATRIX} | {"fw_line", "fw_parabola", "fw_sinusoid"}
-    assert set(scenarios) == expected
+    assert expected <= set(scenarios)  # other scenarios (e.g. fault_*) may sit beside the matrix
+    assert {n for n in scenarios if n.startswith("fig")} == {f"fig{n:02d}" for n in PAPER_MATRIX}
 
 
 @pytest.mark.parametrize("figure", sorted(PAPER_MATRIX))
