@@ -85,7 +85,7 @@ def design_summary(design, vehicle, fw: bool) -> dict:
     """JSON-ready dictionary of a design: model, gains, controller, poles, margins."""
     import numpy as np
 
-    from auv_cosim.lqg import linear_model
+    from auv_cosim.linear_model import linear_model
 
     model = design.model
     ctrl = design.controller()
