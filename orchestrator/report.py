@@ -642,7 +642,7 @@ def write_reference(directory: str, name: str, results: dict, stop_time: float, 
     buf = io.StringIO()
     buf.write(",".join(f'"{c}"' for c in cols) + "\n")
     for row in zip(*(ref[c] for c in cols)):
-        buf.write(",".join(repr(float(x)) for x in row) + "\n")
+        buf.write(",".join(f"{float(x):.12g}" for x in row) + "\n")
     _atomic_write_text(os.path.join(directory, f"{name}_ref.csv"), buf.getvalue())
     _atomic_write_text(os.path.join(directory, f"{name}_ref.opt"),
                        f"StartTime, 0.0\nStopTime, {stop_time!r}\nStepSize, {step!r}\nRelTol, {reltol!r}\n")
