@@ -59,13 +59,20 @@ class Timers:
     def __init__(self):
         self.total = defaultdict(float)
         self.calls = defaultdict(int)
+        self.durations = defaultdict(list)  #: per-call wall times (s)
+        self.starts = defaultdict(list)  #: per-call start times (s, perf_counter)
         self.first = {}
         self._undo = []
+
+    def median(self, key: str) -> float:
+        """Median wall time of one call (s): robust to the other processes of a shared machine."""
+        return float(np.median(self.durations[key])) if self.durations[key] else 0.0
 
     def wrap(self, owner, attribute: str, key: str, first_only: bool = False):
         own = isinstance(owner, type) and attribute in owner.__dict__
         original = getattr(owner, attribute)
         total, calls, first, clock = self.total, self.calls, self.first, time.perf_counter
+        durations, starts = self.durations[key].append, self.starts[key].append
 
         if first_only:  # just stamp the first call (cheap)
             def stamped(*args, **kwargs):
@@ -81,8 +88,11 @@ class Timers:
                 try:
                     return original(*args, **kwargs)
                 finally:
-                    total[key] += clock() - started
+                    elapsed = clock() - started
+                    total[key] += elapsed
                     calls[key] += 1
+                    durations(elapsed)
+                    starts(started)
             setattr(owner, attribute, timed)
         # a class attribute inherited from a base is restored by deleting the override
         self._undo.append((owner, attribute, original if own or not isinstance(owner, type) else None))
@@ -116,17 +126,20 @@ def wrap_python_do_step(timers: Timers):
     return True
 
 
-def wrap_library(timers: Timers):
-    """Time the library work the FMUs (and the monolithic loop) do, by component."""
-    import auv_cosim.plant as plant_module
-    from auv_cosim.controller import Controller
-    from auv_cosim.estimation import StateEstimator
-    from auv_cosim.vehicle import VehicleDynamics
+def bundled_libraries() -> list[str]:
+    """Names of the FMUs' private copies of auv_cosim loaded in this process (``auv_cosim_<hash>``)."""
+    return sorted(name for name in sys.modules if name.startswith("auv_cosim_") and "." not in name)
 
-    timers.wrap(VehicleDynamics, "integrate", "vehicle integration")
+
+def wrap_library(timers: Timers, package: str = "auv_cosim"):
+    """Time the library work by component in ``package`` (the FMUs load their own bundled copy)."""
+    import importlib
+
+    plant_module = importlib.import_module(f"{package}.plant")
+    timers.wrap(importlib.import_module(f"{package}.vehicle").VehicleDynamics, "integrate", "vehicle integration")
     timers.wrap(plant_module, "altimeter_reading", "altimeter")
-    timers.wrap(StateEstimator, "step", "estimator (EKF)")
-    timers.wrap(Controller, "step", "controller")
+    timers.wrap(importlib.import_module(f"{package}.estimation").StateEstimator, "step", "estimator (EKF)")
+    timers.wrap(importlib.import_module(f"{package}.controller").Controller, "step", "controller")
 
 
 # ----------------------------------------------------------------------------- scenario
@@ -141,6 +154,23 @@ def scenario_values(name: str) -> dict:
 
 def loop_window(timers: Timers) -> float:
     return timers.first["terminate"] - timers.first["doStep"]
+
+
+def step_statistics(timers: Timers, fmus_per_step: int = 3) -> dict:
+    """Median macro-step time, doStep time and their difference (s) from the doStep call trace.
+
+    Macro step k spans from the start of its first doStep to the start of the
+    next step's first doStep (the last one to the first terminate); both
+    fmpy-based masters step the FMUs in the SSD order, one doStep each.
+    """
+    starts = np.asarray(timers.starts["doStep"])
+    durations = np.asarray(timers.durations["doStep"])
+    n = len(starts) // fmus_per_step
+    bounds = np.append(starts[::fmus_per_step][:n], timers.first["terminate"])
+    step = np.diff(bounds)
+    do_step = durations[: n * fmus_per_step].reshape(n, fmus_per_step).sum(axis=1)
+    return {"median_step_s": float(np.median(step)), "median_doStep_s": float(np.median(do_step)),
+            "median_overhead_s": float(np.median(step - do_step))}
 
 
 # ----------------------------------------------------------------------------- parts
@@ -188,7 +218,8 @@ def bench_master(cfg) -> dict:
             timers.restore()
         n = len(r["time"]) - 1
         result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
-                  "doStep_calls": timers.calls["doStep"], "max_abs_altitude_error": _max_abs(r)}
+                  "doStep_calls": timers.calls["doStep"], "max_abs_altitude_error": _max_abs(r),
+                  **step_statistics(timers)}
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
     return best
@@ -234,7 +265,8 @@ def bench_fmpy(cfg) -> dict:
         n = timers.calls["doStep"] // 3  # fmpy steps while time < stop: float accumulation may add one
         result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
                   "doStep_calls": timers.calls["doStep"],
-                  "max_abs_altitude_error": float(np.max(np.abs(r["plant.altitude_error"])))}
+                  "max_abs_altitude_error": float(np.max(np.abs(r["plant.altitude_error"]))),
+                  **step_statistics(timers)}
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
     best["note"] = "Jacobi order (every FMU stepped on the previous outputs); String parameters set via a shim"
@@ -254,7 +286,7 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
     for _ in range(cfg.repeat):
         timers = Timers()
         started = time.perf_counter()
-        execution = CosimExecution.from_ssp_file(str(cfg.ssp), step_size=cfg.step)
+        execution = CosimExecution.from_ssp_file(str(cfg.ssp), step_size=int(round(cfg.step * 1e9)))  # ns
         observer = CosimObserver.create_time_series(buffer_size=n + 2)
         execution.add_observer(observer)
         index = {info.name.decode() if isinstance(info.name, bytes) else info.name: info.index
@@ -269,10 +301,20 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
             observer.start_time_series(index[slave], references[(slave, variable)], CosimVariableType.REAL)
         execution.step(1)  # initialisation and the first step
         have_python = wrap_python_do_step(timers)
-        loop_started = time.perf_counter()
-        execution.step(n - 1)
-        loop = time.perf_counter() - loop_started
+        clock, marks = time.perf_counter, [time.perf_counter()]
+        for _ in range(n - 1):  # one step per call, to time each (a ctypes call, ~1 us, per step)
+            execution.step(1)
+            marks.append(clock())
         timers.restore()
+        marks = np.asarray(marks)
+        loop = float(marks[-1] - marks[0])
+        step = np.diff(marks)
+        python = np.zeros(len(step))
+        if have_python and timers.starts["python_do_step"]:
+            owner = np.searchsorted(marks, np.asarray(timers.starts["python_do_step"])) - 1
+            keep = (owner >= 0) & (owner < len(step))
+            python = np.bincount(owner[keep], weights=np.asarray(timers.durations["python_do_step"])[keep],
+                                 minlength=len(step))
         slave, variable = SIGNAL_SOURCES["altitude_error"]
         _steps, _times, values = observer.time_series_real_samples(index[slave], references[(slave, variable)], 0,
                                                                    n + 1)
@@ -280,12 +322,18 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
         result = {"steps": n - 1, "wall_s": wall, "loop_s": loop,
                   "python_do_step_s": timers.total["python_do_step"] if have_python else math.nan,
                   "python_do_step_calls": timers.calls["python_do_step"],
-                  "max_abs_altitude_error": float(np.max(np.abs(values))) if len(values) else math.nan}
+                  "max_abs_altitude_error": float(np.max(np.abs(values))) if len(values) else math.nan,
+                  "median_step_s": float(np.median(step)), "_step": step, "_python": python}
         del execution
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
+    step, python = best.pop("_step"), best.pop("_python")
     if crossing_s_per_call is not None and best["python_do_step_calls"]:
+        calls_per_step = best["python_do_step_calls"] / best["steps"]
         best["doStep_s"] = best["python_do_step_s"] + crossing_s_per_call * best["python_do_step_calls"]
         best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+        do_step = python + crossing_s_per_call * calls_per_step
+        best["median_doStep_s"] = float(np.median(do_step))
+        best["median_overhead_s"] = float(np.median(step - do_step))
         best["overhead_derived"] = True
     best["note"] = "fixed-step (Jacobi) algorithm, 22 signals on a time-series observer"
     return best
@@ -298,7 +346,6 @@ def bench_breakdown(cfg) -> dict:
 
     timers = Timers()
     wrap_fmpy(timers, full=True)
-    wrap_library(timers)
     timers.wrap(recording.MemoryRecorder, "write", "recording")
     timers.wrap(recording.CsvRecorder, "write", "recording")
     import fmpy.fmi2
@@ -309,8 +356,12 @@ def bench_breakdown(cfg) -> dict:
 
     def instantiate(self, *args, **kwargs):  # wrap the slaves' Python do_step as soon as the adapter is loaded
         result = original_instantiate(self, *args, **kwargs)
-        if not wrapped and wrap_python_do_step(timers):
-            wrapped.append(True)
+        for package in bundled_libraries():
+            if package not in wrapped:
+                wrap_library(timers, package)
+                wrapped.append(package)
+        if "adapter" not in wrapped and wrap_python_do_step(timers):
+            wrapped.append("adapter")
         return result
 
     fmpy.fmi2.FMU2Slave.instantiate = instantiate
@@ -320,20 +371,41 @@ def bench_breakdown(cfg) -> dict:
         fmpy.fmi2.FMU2Slave.instantiate = original_instantiate
         timers.restore()
     n = len(r["time"]) - 1
-    t = timers.total
     loop = loop_window(timers)
-    library = {k: t[k] for k in ("vehicle integration", "altimeter", "estimator (EKF)", "controller")}
-    # The plant's altimeter is called once per step after the integration; inside doStep.
-    fmi_calls = t["doStep"] + t["setReal"] + t["getReal"]
+    starts = np.asarray(timers.starts["doStep"])
+    bounds = np.append(starts[::3][:n], timers.first["terminate"])
+    step = np.diff(bounds)
+
+    def per_step(key):  # wall time of the calls of ``key`` in each macro step (s)
+        if not timers.starts[key]:
+            return np.zeros(len(step))
+        owner = np.searchsorted(bounds, np.asarray(timers.starts[key]), side="right") - 1
+        keep = (owner >= 0) & (owner < len(step))
+        return np.bincount(owner[keep], weights=np.asarray(timers.durations[key])[keep], minlength=len(step))
+
+    library_keys = ("vehicle integration", "altimeter", "estimator (EKF)", "controller")
+    library = {k: per_step(k) for k in library_keys}
+    library_sum = sum(library.values())
+    python = per_step("python_do_step")
+    do_step, set_get = per_step("doStep"), per_step("setReal") + per_step("getReal")
+    recording_time = per_step("recording")
+    fmi_calls = do_step + set_get
     parts = dict(library)
-    parts["FMU adapters (Python do_step outside the library)"] = t["python_do_step"] - sum(library.values())
-    parts["FMI crossing (doStep, set/getReal via ctypes + pythonfmu)"] = fmi_calls - t["python_do_step"]
-    parts["recording"] = t["recording"]
-    parts["master bookkeeping (rest of the loop)"] = loop - fmi_calls - t["recording"]
-    return {"steps": n, "loop_s": loop, "parts_s": parts, "fmi_calls_s": fmi_calls, "library_s": sum(library.values()),
-            "python_do_step_s": t["python_do_step"], "doStep_s": t["doStep"],
-            "doStep_calls": timers.calls["doStep"], "set_get_s": t["setReal"] + t["getReal"],
-            "note": "instrumented: each timer adds ~0.3 us per call"}
+    parts["FMU adapters (Python do_step outside the library)"] = python - library_sum
+    parts["FMI crossing (doStep + set/getReal minus Python do_step)"] = fmi_calls - python
+    parts["recording"] = recording_time
+    parts["master bookkeeping (rest of the loop)"] = step - fmi_calls - recording_time
+    pairs = min(len(timers.durations["doStep"]), len(timers.durations["python_do_step"]))
+    crossing = (np.asarray(timers.durations["doStep"][:pairs]) - np.asarray(timers.durations["python_do_step"][:pairs]))
+    return {"steps": n, "loop_s": loop, "median_step_s": float(np.median(step)),
+            "parts_mean_s": {k: float(v.sum() / n) for k, v in parts.items()},
+            "parts_median_s": {k: float(np.median(v)) for k, v in parts.items()},
+            "boundary_share_mean": float((fmi_calls - library_sum).sum() / step.sum()),
+            "boundary_share_median": float(np.median((fmi_calls - library_sum) / step)),
+            "overhead_mean_s": float((step - do_step).sum() / n), "overhead_median_s": float(np.median(step - do_step)),
+            "set_get_median_s": float(np.median(set_get)),
+            "crossing_median_s_per_call": float(np.median(crossing)) if pairs else math.nan,
+            "note": "instrumented run: each of the ~20 timed calls per step adds ~0.3 us"}
 
 
 def _memory_child(args) -> None:
@@ -438,55 +510,68 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     p("")
     rows = [k for k in ("monolithic", "master", "fmpy", "libcosim", "pycontrol") if k in results]
     if rows:
-        p(f"{'run':<12}{'steps':>7}{'wall s':>9}{'loop s':>9}{'steps/s':>10}{'us/step':>10}{'overhead us/step':>18}"
-          f"{'max|y-yd| m':>13}")
+        p("throughput (loop: stepping and recording, without loading; best of the repeats) and overhead outside")
+        p("the FMUs' doStep (mean = total / steps; median over macro steps, robust to other load on the machine):")
+        p(f"{'run':<12}{'steps':>6}{'wall s':>8}{'loop s':>8}{'steps/s':>9}{'us/step':>9}{'median':>8}"
+          f"{'overhead mean':>15}{'median':>8}{'max|y-yd|':>11}")
         for k in rows:
             r = results[k]
-            overhead = per_step_us(r, "overhead_s") if "overhead_s" in r else math.nan
-            mark = "*" if r.get("overhead_derived") else ""
-            p(f"{k:<12}{r['steps']:>7}{r['wall_s']:>9.3f}{r['loop_s']:>9.3f}{r['steps'] / r['loop_s']:>10.0f}"
-              f"{per_step_us(r, 'loop_s'):>10.1f}{overhead:>17.1f}{mark:1}{r.get('max_abs_altitude_error', math.nan):>13.4f}")
+            mean_overhead = per_step_us(r, "overhead_s") if "overhead_s" in r else math.nan
+            median = 1e6 * r.get("median_step_s", math.nan)
+            median_overhead = 1e6 * r.get("median_overhead_s", math.nan)
+            mark = "*" if r.get("overhead_derived") else " "
+            p(f"{k:<12}{r['steps']:>6}{r['wall_s']:>8.3f}{r['loop_s']:>8.3f}{r['steps'] / r['loop_s']:>9.0f}"
+              f"{per_step_us(r, 'loop_s'):>9.1f}{median:>8.1f}{mean_overhead:>14.1f}{mark}{median_overhead:>8.1f}"
+              f"{r.get('max_abs_altitude_error', math.nan):>11.4f}")
+        p("  times in us per macro step; max|y-yd| in m over the run")
         if any(results[k].get("overhead_derived") for k in rows):
-            p("  * libcosim overhead derived: loop - Python do_step - fmpy-measured crossing cost per call")
+            p("  * libcosim: doStep is not visible from Python; overhead = loop - the slaves' Python do_step -")
+            p("    the per-call FMI crossing cost measured under fmpy on the same FMUs (breakdown part)")
         for k in rows:
             if results[k].get("note"):
                 p(f"  {k}: {results[k]['note']}")
         p("")
-        p("ratios (same run, loop time per macro step; > 1 means the first is faster):")
+        p("ratios (loop time per macro step, same invocation; > 1: the first is faster):")
         rate = {k: results[k]["steps"] / results[k]["loop_s"] for k in rows}
         wall_rate = {k: results[k]["steps"] / results[k]["wall_s"] for k in rows}
         pairs = [("master", "fmpy"), ("master", "libcosim"), ("monolithic", "master"),
                  ("master", "pycontrol"), ("monolithic", "pycontrol")]
         for a, b in pairs:
             if a in rate and b in rate:
-                p(f"  {a} vs {b}: {rate[a] / rate[b]:.2f}x (end to end incl. setup: {wall_rate[a] / wall_rate[b]:.2f}x)")
+                p(f"  {a:>10} vs {b:<10} {rate[a] / rate[b]:6.2f}x   (end to end incl. loading: "
+                  f"{wall_rate[a] / wall_rate[b]:.2f}x)")
         targets = []
         if "master" in rate and "pycontrol" in rate:
-            targets.append(("co-simulation >= 5x python-control", rate["master"] / rate["pycontrol"], 5.0))
+            targets.append(("co-simulation >= 5x python-control", rate["master"] / rate["pycontrol"], 5.0, ""))
         if "monolithic" in rate and "pycontrol" in rate:
-            targets.append(("monolithic >= 10x python-control", rate["monolithic"] / rate["pycontrol"], 10.0))
+            targets.append(("monolithic >= 10x python-control", rate["monolithic"] / rate["pycontrol"], 10.0, ""))
         for other in ("fmpy", "libcosim"):
-            if "master" in results and other in results and "overhead_s" in results[other]:
-                ratio = results["master"]["overhead_s"] / results["master"]["steps"] / (
-                    results[other]["overhead_s"] / results[other]["steps"])
-                targets.append((f"master overhead <= 0.5 x {other}'s", ratio, -0.5))
+            if "master" in results and other in results and "median_overhead_s" in results[other]:
+                mine, theirs = results["master"], results[other]
+                mean_ratio = (mine["overhead_s"] / mine["steps"]) / (theirs["overhead_s"] / theirs["steps"])
+                ratio = mine["median_overhead_s"] / theirs["median_overhead_s"]
+                targets.append((f"master overhead <= 0.5 x {other}'s (median)", ratio, -0.5,
+                                f"(mean: {mean_ratio:.2f})"))
         if targets:
             p("targets:")
-            for label, value, goal in targets:
+            for label, value, goal, extra in targets:
                 ok = value <= -goal if goal < 0 else value >= goal
-                p(f"  {label:<40} measured {value:6.2f}  {'met' if ok else 'NOT met'}")
+                p(f"  {label:<46} measured {value:6.2f}  {'met' if ok else 'NOT met'} {extra}")
         p("")
     if "breakdown" in results:
         b = results["breakdown"]
-        p(f"where our master's time goes (instrumented run, {b['steps']} steps, loop {b['loop_s']:.3f} s, "
-          f"{per_step_us(b, 'loop_s'):.0f} us/step):")
-        for name, seconds in b["parts_s"].items():
-            p(f"  {name:<58}{1e6 * seconds / b['steps']:>9.1f} us/step {100 * seconds / b['loop_s']:>6.1f} %")
-        boundary = b["fmi_calls_s"] - b["library_s"]
-        p(f"  share of co-simulation loop time at the FMI boundary (FMI calls minus library work): "
-          f"{100 * boundary / b['loop_s']:.1f} %")
-        p(f"  master overhead outside doStep (loop - doStep): {1e6 * (b['loop_s'] - b['doStep_s']) / b['steps']:.1f}"
-          f" us/step, of which set/getReal {1e6 * b['set_get_s'] / b['steps']:.1f} us/step")
+        p(f"where our master's time goes (instrumented run, {b['steps']} steps, loop {b['loop_s']:.3f} s; "
+          f"per macro step: mean {1e6 * b['loop_s'] / b['steps']:.0f} us, median {1e6 * b['median_step_s']:.0f} us):")
+        p(f"  {'':<58}{'mean us':>9}{'median us':>11}{'share':>8}")
+        for name, seconds in b["parts_mean_s"].items():
+            p(f"  {name:<58}{1e6 * seconds:>9.1f}{1e6 * b['parts_median_s'][name]:>11.1f}"
+              f"{100 * seconds * b['steps'] / b['loop_s']:>7.1f}%")
+        p(f"  share of co-simulation time at the FMI boundary (FMI calls minus library work): "
+          f"{100 * b['boundary_share_mean']:.1f} % (median over steps {100 * b['boundary_share_median']:.1f} %)")
+        p(f"  master overhead outside doStep: mean {1e6 * b['overhead_mean_s']:.1f} us/step, median "
+          f"{1e6 * b['overhead_median_s']:.1f} us/step (of which set/getReal median {1e6 * b['set_get_median_s']:.1f})")
+        p(f"  FMI crossing per doStep call (doStep - Python do_step), median: "
+          f"{1e6 * b['crossing_median_s_per_call']:.1f} us")
         p("")
     if "memory" in results:
         p("memory (each run in its own subprocess, CSV streamed to disk, peak RSS from getrusage):")
@@ -544,10 +629,8 @@ def main(argv=None) -> int:
         print(f"[{part}] running ...", file=sys.stderr, flush=True)
         try:
             if part == "libcosim":
-                crossing = None
                 b = results.get("breakdown")
-                if b and b.get("doStep_calls"):
-                    crossing = (b["doStep_s"] - b["python_do_step_s"]) / b["doStep_calls"]
+                crossing = b["crossing_median_s_per_call"] if b else None
                 results[part] = bench_libcosim(cfg, crossing)
             else:
                 results[part] = globals()[f"bench_{part}"](cfg)

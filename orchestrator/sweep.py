@@ -16,10 +16,12 @@ unless the design sets ``estimator.X`` itself.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import itertools
 import json
 import os
+import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -315,9 +317,29 @@ def simulate(spec: RunSpec) -> dict:
     # scenario cannot leak into a run of another base scenario: the FMUs get
     # exactly the values the monolithic run builds its components from.
     start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
-    result = run_ssp(spec.ssp_path, start_values=start_values, stop_time=spec.stop_time, step_size=spec.step,
+    result = run_ssp(_ssp_directory(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time, step_size=spec.step,
                      progress=False)
     return {name: np.asarray(column) for name, column in result.items()}
+
+
+#: Per worker process: SSP archive (path, mtime, size) -> its extracted directory, so the runs of
+#: a sweep on one worker unpack the archive once (run_ssp takes an extracted directory too).
+_EXTRACTED_SSP: dict = {}
+
+
+def _ssp_directory(ssp_path: str) -> str:
+    if os.path.isdir(ssp_path):
+        return ssp_path
+    from .ssp_files import open_ssp
+
+    stat = os.stat(ssp_path)
+    key = (os.path.abspath(ssp_path), stat.st_mtime_ns, stat.st_size)
+    directory = _EXTRACTED_SSP.get(key)
+    if directory is None or not os.path.isdir(directory):
+        directory = open_ssp(ssp_path, tempfile.mkdtemp(prefix="auv_sweep_ssp_"))
+        atexit.register(shutil.rmtree, directory, True)
+        _EXTRACTED_SSP[key] = directory
+    return directory
 
 
 def run_one(spec: RunSpec) -> dict:
@@ -449,8 +471,10 @@ def _run_on_dask(todo, record, workers, scheduler):
         client = Client(scheduler, timeout=30)
     else:
         n = workers or os.cpu_count() or 1
+        # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
+        # failing run is reported through its row, not the log.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.CRITICAL)
         client = Client(cluster)
     try:
         by_key = {}
