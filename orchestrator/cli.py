@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .errors import UserError
@@ -45,9 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         sys.stderr.write(f"auv-cosim {args.command}: error: {exc}\n")
         return exc.exit_code
-    except KeyboardInterrupt:
-        sys.stderr.write(f"auv-cosim {args.command}: interrupted\n")
+    except KeyboardInterrupt as exc:
+        detail = f" ({exc})" if str(exc) else ""  # e.g. where the master kept the rows computed so far
+        sys.stderr.write(f"auv-cosim {args.command}: interrupted{detail}\n")
         return 130
+    except BrokenPipeError:  # output piped into head & co.: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     return int(result or 0)
 
 

@@ -366,6 +366,44 @@ class FmuSystem:
 
 # ---------------------------------------------------------------------------- runs
 
+class InterruptFlag:
+    """Ctrl-C as a flag the master polls between steps, so it never lands inside an FMU's own code.
+
+    pythonfmu FMUs run Python in this interpreter: a KeyboardInterrupt raised
+    there would be turned into an FMI error status.  The first SIGINT only
+    sets :attr:`raised`; a second one interrupts at once.  Installed only in
+    the main thread (elsewhere Python has no signal handlers).
+    """
+
+    def __init__(self):
+        self.raised = False
+        self._previous = None
+
+    def _handler(self, _signum, _frame):
+        if self.raised:
+            raise KeyboardInterrupt
+        self.raised = True
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+    def check(self) -> None:
+        if self.raised:
+            raise KeyboardInterrupt
+
+
 def _progress_bar(total: int, enabled):
     if enabled is None:
         enabled = sys.stderr.isatty()
@@ -396,7 +434,7 @@ def _stopped_error(exc) -> UserError:
     return cls(str(exc))
 
 
-def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
+def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
     from auv_cosim.faults import RunStopped
 
     h, n, every = settings.step_size, settings.n_steps, settings.record_every
@@ -410,9 +448,12 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
     chunk = max(1, n // 200)
     for k in range(n):
         t = k * h
+        if interrupt.raised:
+            raise KeyboardInterrupt
         try:
             fmus.step(t, h)
         except Exception as exc:
+            interrupt.check()
             raise fmus.failure(exc, t) from None
         k1 = k + 1
         healthy = buf[altitude_slot] > 0.0 and math.isfinite(sum(buf))
@@ -428,7 +469,7 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar) -> None:
             bar.update(chunk)
 
 
-def _run_monolithic(values: dict, settings: RunSettings, recorder, bar) -> None:
+def _run_monolithic(values: dict, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
     from auv_cosim.closed_loop import iterate_reference
     from auv_cosim.faults import RunStopped
 
@@ -438,6 +479,8 @@ def _run_monolithic(values: dict, settings: RunSettings, recorder, bar) -> None:
         rows = iterate_reference(values["plant"], values["estimator"], values["controller"],
                                  settings.stop_time, settings.step_size)
         for k, row in enumerate(rows):
+            if interrupt.raised:
+                raise KeyboardInterrupt
             # The reference stamps (k + 1) * step as well; recompute to be sure of t_k = k h.
             row = (k * settings.step_size,) + tuple(float(v) for v in row[1:])
             healthy = row[_ALTITUDE_COLUMN] > 0.0 and math.isfinite(sum(row))
@@ -507,9 +550,16 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         else:
             fmus = FmuSystem(system, workdir)
             values = typed_values(params, fmus.parameter_types())
+        interrupt = InterruptFlag()
         try:
+            interrupt.__enter__()
             if fmus is not None:
-                fmus.instantiate(values, settings.stop_time)
+                try:
+                    fmus.instantiate(values, settings.stop_time)
+                except UserError:
+                    interrupt.check()  # a Ctrl-C during initialisation is an interrupt, not an FMU error
+                    raise
+                interrupt.check()
             if output_file:
                 path = output_file.replace("{scenario}", scenario_name or "default")
                 recorder = CsvRecorder(path, COLUMNS)
@@ -518,23 +568,21 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
             bar = _progress_bar(settings.n_steps, progress)
             try:
                 if fmus is not None:
-                    _cosimulate(fmus, settings, recorder, bar)
+                    _cosimulate(fmus, settings, recorder, bar, interrupt)
                 else:
-                    _run_monolithic(values, settings, recorder, bar)
+                    _run_monolithic(values, settings, recorder, bar, interrupt)
             except BaseException as exc:
                 kept = recorder.abort()
                 if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
-                    note = f" ({len(recorder.rows)} rows up to t={recorder.rows[-1][0]:g} s kept in {kept})"
-                    if isinstance(exc, UserError):
-                        exc.args = (str(exc) + note,)
-                    else:
-                        sys.stderr.write(f"interrupted{note}\n")
+                    note = f"{len(recorder.rows)} rows up to t={recorder.rows[-1][0]:g} s kept in {kept}"
+                    exc.args = (f"{exc} ({note})" if isinstance(exc, UserError) else note,)
                 raise
             finally:
                 if bar is not None:
                     bar.close()
             written = recorder.finish()
         finally:
+            interrupt.__exit__()
             if fmus is not None:
                 fmus.free()
     rows = np.array(recorder.rows, dtype=float)

@@ -164,3 +164,28 @@ def test_entry_point_reports_one_line_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         f"auv-cosim simulate: error: {tmp_path / 'none.ssp'}: no such SSP file (build it with `auv-cosim build`)"]
+
+
+def test_ctrl_c_exits_130_and_keeps_the_rows_in_a_partial_file(packed_ssp, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "long.csv"
+    partial = Path(str(out) + ".partial")
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "simulate", str(packed_ssp), "--monolithic",
+                             "--stop-time", "5000", "--output-file", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    deadline = time.monotonic() + 60
+    while not (partial.exists() and partial.stat().st_size > 0) and time.monotonic() < deadline:
+        time.sleep(0.1)  # the recorder flushes once a second
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("auv-cosim simulate: interrupted (") and "kept in" in lines[0]
+    assert not out.exists()
+    rows = partial.read_text().splitlines()
+    assert rows[0].split(",") == list(COLUMNS) and len(rows) > 2
+    assert all(len(r.split(",")) == len(COLUMNS) for r in rows[1:])  # every row complete
+    assert float(rows[-1].split(",")[0]) < 5000.0

@@ -114,7 +114,7 @@ def test_master_overhead_per_step_is_small(packed_ssp, tmp_path):
 def test_unknown_scenario_parameter_and_bad_values_are_user_errors(packed_ssp, tmp_path):
     out = tmp_path / "r.csv"
     cases = [
-        (dict(scenario="fig99"), "unknown scenario 'fig99'; known scenarios: fig03"),
+        (dict(scenario="fig99"), "unknown scenario 'fig99'; known scenarios: .*fig07, fig08"),
         (dict(start_values={"plant.slop": 0.3}), "plant has no parameter 'slop'; did you mean plant.slope"),
         (dict(start_values={"vehicle.slope": 0.3}), "not <component>.<parameter>"),
         (dict(start_values=[("plant.slope", "steep")]), "plant.slope='steep' is not a finite number"),
@@ -125,7 +125,7 @@ def test_unknown_scenario_parameter_and_bad_values_are_user_errors(packed_ssp, t
         (dict(stop_time=1.0, output_interval=0.07), "output interval 0.07 s is not a whole number"),
     ]
     for kwargs, message in cases:
-        with pytest.raises(UserError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        with pytest.raises(UserError, match=message if ".*" in message else message.replace("(", r"\(").replace(".", r"\.")):
             run_ssp(str(packed_ssp), output_file=str(out), monolithic=True, **kwargs)
         assert list(tmp_path.iterdir()) == []  # nothing written, not even a partial file
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import glob
 import os
 import tempfile
+import zipfile
 
 from ..errors import UserError
 
@@ -13,7 +14,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("validate", help="check the built FMUs (FMI 2.0) and system.ssp (SSP 1.0)",
                               description=__doc__)
     p.add_argument("path", nargs="?", default="build", metavar="BUILD_DIR",
-                   help="build directory (*.fmu, system.ssp) or one .fmu / .ssp file (default build/)")
+                   help="build directory (every *.fmu and *.ssp below it) or one .fmu / .ssp file (default build/)")
     p.set_defaults(func=run)
 
 
@@ -67,6 +68,10 @@ def ssp_problems(path: str) -> list[str]:
         except UserError as exc:
             problems.append(str(exc).replace(workdir, path))
     if os.path.isfile(path):
+        with zipfile.ZipFile(path) as zf:
+            is_fmu = "modelDescription.xml" in zf.namelist()
+        if is_fmu:  # the system SSP is an FMU at the same time
+            problems += fmu_problems(path)
         try:
             from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
 
@@ -80,8 +85,8 @@ def run(args) -> int:
     path = args.path
     problems = []
     if os.path.isdir(path) and not os.path.isfile(os.path.join(path, "SystemStructure.ssd")):
-        fmus = sorted(glob.glob(os.path.join(path, "*.fmu")))
-        ssps = sorted(glob.glob(os.path.join(path, "*.ssp")))
+        fmus = sorted(glob.glob(os.path.join(path, "**", "*.fmu"), recursive=True))
+        ssps = sorted(glob.glob(os.path.join(path, "**", "*.ssp"), recursive=True))
         if not fmus and not ssps:
             raise UserError(f"{path}: no .fmu or .ssp files to validate (run `auv-cosim build` first)")
         for f in fmus:
