@@ -93,10 +93,11 @@ def test_small_sweep_on_local_cluster_resumes_and_records_failure(tmp_path):
     trajectory = pd.read_parquet(row["trajectory"])
     assert np.array_equal(trajectory["altitude_error"].to_numpy(), direct["altitude_error"])
 
-    # Resume with one more grid point: only that one runs, earlier rows are untouched.
+    # Resume with one more grid point: only that one runs, earlier rows are untouched.  (Which
+    # rows to skip is decided before any executor is involved, so the resume runs in-process.)
     points = sweep.grid_points(["controller.R_c=10,30,-1,50"])
     specs = sweep.make_specs("fig07", points, STOP_TIME, 0.05, monolithic=True)
-    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), workers=2, progress=False)
+    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), serial=True, progress=False)
     assert (counts["ok"], counts["failed"], counts["skipped"]) == (1, 0, 3)
     second = pd.read_parquet(table_path).set_index("run_id")
     assert len(second) == 4
@@ -129,3 +130,20 @@ def test_cli_bad_parameter_is_one_line_user_error(tmp_path, capsys):
     assert main(["sweep", "--grid", "plant.warp=1", "--monolithic", "-o", str(tmp_path / "x.parquet")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "warp" in err[0]
+
+
+@pytest.mark.slow
+def test_cosimulated_runs_equal_monolithic_ones(packed_ssp):
+    # Overrides of a plant coefficient and a linked design parameter must reach the FMUs.
+    points = sweep.grid_points(["plant.C_zw=-200", "controller.R_c=10,30"])
+    rows = {}
+    for monolithic in (False, True):
+        specs = sweep.make_specs("fig07", points, 2.0, 0.05, monolithic=monolithic, ssp_path=packed_ssp)
+        rows[monolithic] = [sweep.run_one(spec) for spec in specs]
+    for cosim, mono in zip(rows[False], rows[True]):
+        assert cosim["status"] == "ok", cosim["error"]
+        assert cosim["engine"] == "cosim" and mono["engine"] == "monolithic"
+        assert cosim["max_abs_altitude_error"] == pytest.approx(mono["max_abs_altitude_error"], rel=1e-9, abs=1e-12)
+        assert cosim["final_altitude_error"] == pytest.approx(mono["final_altitude_error"], rel=1e-9, abs=1e-12)
+    # and they do change the result
+    assert rows[True][0]["max_abs_altitude_error"] != rows[True][1]["max_abs_altitude_error"]
