@@ -126,10 +126,15 @@ def test_hydro_scale_changes_the_controller_model_not_the_wing_gains():
     assert nominal.A[0, 0] == pytest.approx(2.0 * p.C_zw / p.m)
     assert halved.A[0, 0] == pytest.approx(0.5 * nominal.A[0, 0])
     np.testing.assert_allclose(halved.B, nominal.B)
+    # Figs. 32-33 design (halved D_h in the controller) closed on the nominal linear plant.
     design = lqg_ltr_design(params=DesignParams(R_c=10.0, R_o=1.0, hydro_scale=0.5))
-    true_plant = linear_model(p, 2.0).as_statespace()
-    assert design.margins().closed_loop_stable
-    assert not np.any(np.isnan(design.closed_loop_poles(true_plant)))
+    true = linear_model(p, 2.0)
+    assert design.margins().closed_loop_stable  # on its own model
+    A_h, B_h, C_h, K, M = design.model.A, design.model.B, design.model.C, design.K, design.M
+    by_hand = np.block([[true.A, true.B @ K], [M @ true.C, A_h + B_h @ K - M @ C_h]])
+    poles = design.closed_loop_poles(true.as_statespace())
+    np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(np.linalg.eigvals(by_hand)), atol=1e-8)
+    assert np.max(poles.real) > 0.1  # unstable: the linear design does not survive the halved model
 
 
 @pytest.mark.parametrize(
