@@ -187,3 +187,20 @@ def test_collision_stops_with_exit_code_3_and_keeps_the_rows(packed_ssp, tmp_pat
     altitude = table[:, COLUMNS.index("altitude")]
     assert altitude[-1] <= 0.0 and np.all(altitude[:-1] > 0.0)
     assert not out.exists()
+
+
+def test_progress_bar_only_on_a_terminal_and_after_the_delay(packed_ssp, monkeypatch):
+    import io
+
+    import orchestrator.master as master
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for tty, delay, shown in ((True, 0.0, True), (True, 60.0, False), (False, 0.0, False)):
+        stream = Terminal() if tty else io.StringIO()
+        monkeypatch.setattr(master.sys, "stderr", stream)
+        monkeypatch.setattr(master, "PROGRESS_DELAY_S", delay)
+        run_ssp(str(packed_ssp), stop_time=5.0, monolithic=True)
+        assert ("step/s" in stream.getvalue() or "s/step" in stream.getvalue()) is shown, (tty, delay)
