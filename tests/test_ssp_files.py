@@ -152,3 +152,31 @@ def test_bad_ssv_value_type_is_a_user_error(tmp_path):
     (tmp_path / "bad.ssv").write_text(bad)
     with pytest.raises(UserError, match="fails the SSP 1.0 schema"):  # xs:double in the schema
         read_parameter_set(str(tmp_path / "bad.ssv"))
+
+
+@pytest.mark.slow
+def test_libcosim_loads_the_ssp_and_applies_the_bound_parameter_sets(packed_ssp):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    execution = CosimExecution.from_ssp_file(str(packed_ssp))  # step size from the OSP annotation
+    slaves = {s.name.decode(): s.index for s in execution.slave_infos()}
+    assert set(slaves) == {"plant", "estimator", "controller"}
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    assert execution.simulate_until(int(0.1e9))  # 0.1 s in ns
+
+    def reference(component, name):
+        return [v.reference for v in execution.slave_variables(slaves[component]) if v.name.decode() == name][0]
+
+    # fig07 sets estimator.mode = full_ekf (default linear) and controller.R_c = 30 (default 30 too: check mode).
+    assert observer.last_string_values(slaves["estimator"], [reference("estimator", "mode")]) == [b"full_ekf"]
+    assert observer.last_real_values(slaves["plant"], [reference("plant", "slope")]) == [0.5]
+
+
+@pytest.mark.slow
+def test_fmpy_simulate_ssp_runs_the_packed_ssp(packed_ssp):
+    from fmpy.ssp.simulation import simulate_ssp
+
+    result = simulate_ssp(str(packed_ssp), stop_time=0.2, step_size=0.05)  # ignores the bindings, Jacobi stepping
+    assert len(result) == 4 and "plant.altitude_error" in result.dtype.names
