@@ -100,8 +100,8 @@ class Parabola:
         return -2.0 * self.curvature / self.length_scale
 
     def z_dz_d2z(self, x: float) -> tuple[float, float, float]:
-        a = self.curvature / self.length_scale
-        return self.z0 - a * x * x, -2.0 * a * x, -2.0 * a
+        c, length = self.curvature, self.length_scale
+        return self.z0 - c * x * x / length, -2.0 * c * x / length, -2.0 * c / length
 
 
 @dataclass(frozen=True)
@@ -146,7 +146,7 @@ class QuasiSinusoid:
 
     def d2z(self, x: float) -> float:
         k = self.wavenumber
-        return self.amplitude * k * k * math.sin(k * x)
+        return k * k * (self.amplitude * math.sin(k * x))
 
     def z_dz_d2z(self, x: float) -> tuple[float, float, float]:
         k = 2.0 * math.pi / (self.period * self.u0)
