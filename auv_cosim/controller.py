@@ -127,7 +127,7 @@ class Controller:
         altimeter sample) makes it predict without updating.
         """
         if self.fw is not None:
-            self.beta_unsaturated = self.fw.step(h, y)
+            self.beta_unsaturated = self.fw.step(h, y, valid)
             self.beta = saturate(self.beta_unsaturated, self.beta_max)
         else:
             if self.estimator is not None:

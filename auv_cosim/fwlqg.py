@@ -260,12 +260,19 @@ class FwLqgController:
             cached = self._steps[key] = (filt, phi3, gamma3)
         return cached
 
-    def step(self, h: float, y: float) -> float:
-        """Advance one step of ``h`` (s) with the newest measured deviation ``y`` (m); beta (rad, unsaturated)."""
+    def step(self, h: float, y: float, valid: bool = True) -> float:
+        """Advance one step of ``h`` (s) with the newest measured deviation ``y`` (m); beta (rad, unsaturated).
+
+        ``valid`` False (no new valid altimeter sample): predict only, ``y`` is ignored.
+        """
         filt, phi3, gamma3 = self.discretisation(h)
         prior = filt.Phi @ self.x_hat + filt.Gamma * self.u_bar
-        self.innovation = y - float(self._c_out @ prior)
-        self.x_hat = prior + filt.L * self.innovation
+        if valid:
+            self.innovation = y - float(self._c_out @ prior)
+            self.x_hat = prior + filt.L * self.innovation
+        else:
+            self.innovation = 0.0
+            self.x_hat = prior
         self.x3 = phi3 @ self.x3 + gamma3 * self.u_bar
         self.u_bar = float(self._k @ self.x_hat)
         return self.wing_angle()

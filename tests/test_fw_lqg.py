@@ -143,3 +143,18 @@ def test_controller_fw_branch_uses_the_runtime():
     for y in (1.0, 0.8, 0.6):
         beta, _nu = c.step(0.05, 2.0, y=y)
         assert c.beta_unsaturated == pytest.approx(runtime.step(0.05, y), rel=1e-12)
+
+
+def test_invalid_sample_predicts_without_update(fw):
+    """valid=False (altimeter fault): the filter only predicts; a NaN y is ignored."""
+    runtime, twin = FwLqgController(fw), FwLqgController(fw)
+    for y in (1.0, 0.7):
+        runtime.step(0.05, y)
+        twin.step(0.05, y)
+    beta = runtime.step(0.05, float("nan"), valid=False)
+    filt, phi3, gamma3 = twin.discretisation(0.05)
+    x_hat = filt.Phi @ twin.x_hat + filt.Gamma * twin.u_bar
+    x3 = phi3 @ twin.x3 + gamma3 * twin.u_bar
+    expected = float((np.asarray(fw.F3.C) @ x3)[0]) + float(np.asarray(fw.F3.D)[0, 0]) * float((fw.K_bar @ x_hat)[0])
+    assert np.isfinite(beta) and beta == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(runtime.x_hat, x_hat, rtol=1e-12)
