@@ -34,7 +34,7 @@ def test_derivatives_are_those_of_z(floor_csv):
             z, dz, d2z = profile.z_dz_d2z(x)
             assert (z, dz, d2z) == (profile.z(x), profile.dz(x), profile.d2z(x))
             assert dz == pytest.approx((profile.z(x + h) - profile.z(x - h)) / (2 * h), rel=1e-6, abs=1e-8)
-            assert d2z == pytest.approx((profile.dz(x + h) - profile.dz(x - h)) / (2 * h), rel=1e-5, abs=1e-7)
+            assert d2z == pytest.approx((profile.dz(x + h) - profile.dz(x - h)) / (2 * h), rel=1e-5, abs=1e-6)  # spline knots: z''' jumps
             assert abs(d2z) <= profile.curvature_bound * (1 + 1e-12)
 
 
