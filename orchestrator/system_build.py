@@ -4,7 +4,8 @@ Layout of the archive::
 
     SystemStructure.ssd              the SSP's system (read by SSP tools)
     modelDescription.xml             the FMU's interface (read by FMI tools)
-    binaries/<platform>/AuvSystem.*  pythonfmu's FMI wrapper
+    binaries/linux64/AuvSystem.so    status shim (fmi2Error from the slave), forwarding to
+    binaries/linux64/AuvSystem_pythonfmu.so   pythonfmu's FMI wrapper (win64: pythonfmu's dll alone)
     resources/plant.fmu, estimator.fmu, controller.fmu   the components (SSD ``source``)
     resources/<scenario>.ssv         scenario parameter sets
     resources/<component>.ssv        the SSD's parameter bindings (headline scenario)
@@ -32,6 +33,7 @@ from orchestrator.errors import UserError
 
 COMPONENTS = ("plant", "estimator", "controller")
 SLAVE_SCRIPT = Path(__file__).parent / "system_fmu" / "auv_system_fmu.py"
+MODEL_IDENTIFIER = "AuvSystem"  # the slave's class name, which pythonfmu uses as model identifier
 
 
 def system_units() -> dict:
@@ -48,6 +50,7 @@ def build_slave_fmu(dest: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     from orchestrator.fmu_build import _rewrite_member, add_units
+    from orchestrator.system_fmu.status_shim import install_status_shim
 
     packages = [Path(auv_cosim.__file__).parent, Path(orchestrator.__file__).parent]
     path_before = list(sys.path)
@@ -57,6 +60,7 @@ def build_slave_fmu(dest: Path) -> Path:
         sys.path[:] = path_before  # pythonfmu leaves the script's directory on sys.path
     units = system_units()
     _rewrite_member(fmu, "modelDescription.xml", lambda xml: add_units(xml, units))
+    install_status_shim(fmu, MODEL_IDENTIFIER)
     return fmu
 
 

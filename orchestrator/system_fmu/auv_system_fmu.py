@@ -144,7 +144,10 @@ class AuvSystem(Fmi2Slave):
             for _ in range(n):
                 run.step()
         except Exception as exc:  # noqa: BLE001
-            self._error(f"system FMU: inner co-simulation failed: {exc}")
+            # The inner FMUs cannot go on after a refused step: free them now rather than at process exit.
+            self._close()
+            self._failure = f"system FMU: inner co-simulation failed: {exc}"
+            self._error(self._failure)
             return False
         self._read_outputs()
         return True

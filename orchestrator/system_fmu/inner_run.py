@@ -16,6 +16,25 @@ import tempfile
 from auv_cosim.closed_loop import SIGNAL_NAMES
 
 
+def check_with_library(values: dict) -> None:
+    """Build each component's library object from its values once, so a bad value fails here, by name.
+
+    The component FMUs refuse the same values, but only at their first step and
+    with the message in their log; building :func:`auv_cosim.parameters.make_plant`
+    (and the estimator, controller) first turns it into an initialisation error
+    that names the parameter.
+    """
+    from auv_cosim.parameters import make_controller, make_estimator, make_plant
+    from orchestrator.errors import UserError
+
+    for component, make in (("plant", make_plant), ("estimator", make_estimator), ("controller", make_controller)):
+        if component in values:
+            try:
+                make(values[component])
+            except (ValueError, TypeError, ArithmeticError) as exc:
+                raise UserError(f"{component}: invalid parameter: {exc}") from None
+
+
 class InnerRun:
     """The SSP's FMUs instantiated and initialised by the master, stepped on request.
 
@@ -50,6 +69,7 @@ class InnerRun:
             self.scenario, params = parameter_list(system, scenarios, scenario, start_values)
             self.fmus = FmuSystem(system, self._workdir)
             values = typed_values(params, self.fmus.parameter_types())
+            check_with_library(values)
             self.fmus.instantiate(values, None)
         except BaseException:
             self.close()
