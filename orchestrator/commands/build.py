@@ -1,0 +1,55 @@
+"""``auv-cosim build``: the three component FMUs and ``system.ssp`` (an SSP that is also an FMU).
+
+Writes ``<output-dir>/fmus/{plant,estimator,controller}.fmu`` (pythonfmu) and
+``<output-dir>/system.ssp``: ``SystemStructure.ssd`` at the root, the FMUs
+and the scenario SSV files under ``resources/``, and at the same time an
+FMI 2.0 co-simulation FMU (``fmpy simulate build/system.ssp`` runs the
+headline scenario).  See docs/system_ssp.md.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SSD_SOURCE = REPO_ROOT / "ssp" / "SystemStructure.ssd"
+SCENARIO_SOURCES = REPO_ROOT / "ssp" / "scenarios"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("build", help="build the component FMUs and system.ssp (SSP + FMU)",
+                              description=__doc__)
+    p.add_argument("--output-dir", default="build", metavar="DIR",
+                   help="where to write fmus/*.fmu and system.ssp (default: build)")
+    p.set_defaults(func=run)
+
+
+def _size(path: Path) -> str:
+    return f"{path.stat().st_size / 1e6:.1f} MB"
+
+
+def run(args) -> int:
+    import zipfile
+
+    from ..errors import UserError
+    from ..fmu_build import build_fmus
+    from ..system_build import build_system_ssp
+
+    out_dir = Path(args.output_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--output-dir {out_dir}: exists and is not a directory")
+    started = time.perf_counter()
+    fmus = build_fmus(out_dir / "fmus")
+    for name, path in fmus.items():
+        print(f"wrote {path}  ({name}, {_size(path)})")
+    system = build_system_ssp(out_dir / "system.ssp", fmus, SSD_SOURCE, SCENARIO_SOURCES)
+    with zipfile.ZipFile(system) as zf:
+        names = zf.namelist()
+    scenarios = sorted(n[len("resources/"):-4] for n in names
+                       if n.startswith("resources/") and n.endswith(".ssv") and n.count("/") == 1
+                       and n[len("resources/"):-4] not in fmus)
+    print(f"wrote {system}  (SSP with {len(fmus)} FMUs and {len(scenarios)} scenarios, "
+          f"and an FMI 2.0 co-simulation FMU; {_size(system)})")
+    print(f"built in {time.perf_counter() - started:.1f} s; try: fmpy simulate {system}")
+    return 0
