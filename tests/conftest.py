@@ -24,3 +24,15 @@ def packed_ssp(built_fmus, tmp_path_factory):
     pack_ssp(str(out), str(repo / "ssp" / "SystemStructure.ssd"), {k: str(v) for k, v in built_fmus.items()},
              sorted(glob.glob(str(repo / "ssp" / "scenarios" / "*.ssv"))))
     return out
+
+
+@pytest.fixture(scope="session")
+def system_ssp(built_fmus, tmp_path_factory):
+    """build/system.ssp equivalent: the SSP that is also an FMI 2.0 co-simulation FMU (build_system_ssp)."""
+    from pathlib import Path
+
+    from orchestrator.system_build import build_system_ssp
+
+    repo = Path(__file__).resolve().parent.parent
+    out = tmp_path_factory.mktemp("system") / "system.ssp"
+    return build_system_ssp(out, built_fmus, repo / "ssp" / "SystemStructure.ssd", repo / "ssp" / "scenarios")
