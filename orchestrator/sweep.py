@@ -20,6 +20,7 @@ import atexit
 import hashlib
 import itertools
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -389,10 +390,19 @@ def _atomic(path: Path, write) -> None:
 
 
 class ResultTable:
-    """Parquet table of run rows, rewritten atomically after each added row."""
+    """Parquet table of run rows, rewritten atomically (temp file + os.replace) as rows are added.
 
-    def __init__(self, path: str | Path):
+    A Parquet file cannot be appended to in place, so the whole table is
+    rewritten; :meth:`add` does so at most every ``flush_interval_s`` (and
+    :func:`run_sweep` flushes at the end, also when interrupted), which keeps
+    big sweeps from spending their time rewriting the table.
+    """
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
         self.path = Path(path)
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = -math.inf
+        self._dirty = False
         self.rows: list[dict] = []
         if self.path.exists():
             import pyarrow.parquet as pq
@@ -405,17 +415,23 @@ class ResultTable:
     def done_ids(self, retry_failed: bool = False) -> set:
         return {r["run_id"] for r in self.rows if not (retry_failed and r.get("status") != "ok")}
 
-    def add(self, row: dict, flush: bool = True) -> None:
+    def add(self, row: dict) -> None:
         self.rows = [r for r in self.rows if r["run_id"] != row["run_id"]] + [row]
-        if flush:
+        self._dirty = True
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
     def flush(self) -> None:
+        """Write the table now (if anything changed since the last write)."""
         import pandas as pd
 
+        if not self._dirty:
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         frame = pd.DataFrame(self.rows)
         _atomic(self.path, lambda tmp: frame.to_parquet(tmp, engine="pyarrow", index=False))
+        self._dirty = False
+        self._last_flush = time.monotonic()
 
     def frame(self):
         import pandas as pd
@@ -456,6 +472,7 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
         else:
             _run_on_dask(todo, record, workers, scheduler)
     finally:
+        table.flush()
         bar.close()
     counts["wall_time_s"] = time.perf_counter() - started
     return counts
