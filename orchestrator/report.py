@@ -27,6 +27,7 @@ import os
 import statistics
 import sys
 import tempfile
+import textwrap
 import time as _time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -146,7 +147,8 @@ def _run_one(task) -> Outcome:
     if figure_path:
         from orchestrator.plotting import plot_run
 
-        plot_run(results, figure_path, f"{name}: {caption}" + (f" [{stopped}]" if stopped else ""))
+        title = textwrap.fill(f"{name}: {caption}" + (f" [{stopped}]" if stopped else ""), 120)
+        plot_run(results, figure_path, title)
         figure = figure_path
     return Outcome(name, results, None, _time.perf_counter() - t0, figure, stopped)
 
@@ -196,33 +198,42 @@ def _atomic_write_text(path: str, text: str) -> None:
         raise
 
 
+#: Controller-magnitude families drawn on the page: (paper figure, kind, parameter, values).
+DESIGN_FAMILIES = (
+    (2, "lqg_ltr", "R_c", (1.0, 10.0, 30.0, 100.0, 1000.0)),
+    (2, "lqg_ltr", "R_o", (0.01, 0.1, 1.0, 10.0)),
+    (2, "lqg_ltr", "G_d", (1.0, 5.0, 25.0)),
+    (6, "fw_lqg", "ratio", (1.0, 10.0, 100.0)),
+    (6, "fw_lqg", "corner_rad_s", (0.001, 0.01, 0.1)),
+)
+
+
 def design_curve_figures(outdir: str) -> list[tuple[str, str]]:
-    """Figure 2 and Figure 6 families from :mod:`auv_cosim.design_curves`, if that module exists.
+    """Figure 2 and Figure 6 families (:mod:`auv_cosim.design_curves`) as PNGs under ``outdir/figures``.
 
     Returns ``[(caption, relative path)]``; empty when the module is missing
-    (the page then says so).
+    (the page then says so).  A family that fails to design is captioned
+    with its error instead.
     """
     try:
         from auv_cosim import design_curves
     except ImportError:
         return []
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     made = []
-    for fig_no, func_name in ((2, "figure2_family"), (6, "figure6_family")):
-        func = getattr(design_curves, func_name, None)
-        if func is None:
+    for fig_no, kind, parameter, values in DESIGN_FAMILIES:
+        rel = f"figures/figure{fig_no}_{kind}_{parameter}.png"
+        name = "LQG/LTR" if kind == "lqg_ltr" else "FW-LQG"
+        caption = (f"Figure {fig_no}: {name} controller magnitude |C(jw)| (y to beta), {parameter} = "
+                   + ", ".join(f"{v:g}" for v in values))
+        try:
+            func = design_curves.lqg_ltr_curves if kind == "lqg_ltr" else design_curves.fw_lqg_curves
+            curves = func(parameter, values)
+            os.makedirs(os.path.join(outdir, "figures"), exist_ok=True)
+            design_curves.plot_curves(curves, os.path.join(outdir, rel), caption)
+        except Exception as exc:  # a broken design family is reported, the rest of the page still builds
+            made.append((f"{caption} — not drawn: {type(exc).__name__}: {exc}", None))
             continue
-        fig = func()
-        if not hasattr(fig, "savefig"):  # a family of curves rather than a figure
-            continue
-        rel = f"figures/figure{fig_no}_controller_magnitude.png"
-        _atomic_savefig(fig, os.path.join(outdir, rel))
-        plt.close(fig)
-        made.append((f"Figure {fig_no}", rel))
+        made.append((caption, rel))
     return made
 
 
@@ -436,6 +447,21 @@ def evaluate_claims(metrics: dict, band: float = DEFAULT_BAND) -> list[Claim]:
         "real value", "7-9 vs 3-5 (Sec. 6.2)", _verdict(flags), f"RMS(f - f_hat) lower in {sum(flags)}/{len(flags)} pairs",
         ("pair", "RMS f err linear (rad/s)", "RMS f err EKF (rad/s)", "EKF lower"), rows))
 
+    # 10 (listed before 9 on the page's order of evidence): better estimates of w and q
+    rows_wq, flags_wq = [], []
+    for lin, ekf in pairs:
+        a, b = metrics[lin], metrics[ekf]
+        ok = all(b[f"rms_{x}_estimation_error"] < a[f"rms_{x}_estimation_error"] for x in ("w", "q"))
+        flags_wq.append(ok)
+        rows_wq.append((f"{lin} / {ekf}", _fmt(a["rms_w_estimation_error"]), _fmt(b["rms_w_estimation_error"]),
+                        _fmt(a["rms_q_estimation_error"]), _fmt(b["rms_q_estimation_error"]), "yes" if ok else "no"))
+    claims.append(Claim(
+        "Better estimates of w and q with the EKF", "due to the better estimations of AUV variables w and q "
+        "(charts (c) and (d)) using the nonlinear estimator", "7-9 vs 3-5 (Sec. 6.2)", _verdict(flags_wq),
+        f"RMS(w - w_hat) and RMS(q - q_hat) both lower in {sum(flags_wq)}/{len(flags_wq)} pairs",
+        ("pair", "RMS w err lin (m/s)", "RMS w err EKF", "RMS q err lin (rad/s)", "RMS q err EKF", "both lower"),
+        rows_wq))
+
     # 9. control actions much lowered with the EKF at identical velocities
     rows, flags = [], []
     for lin, ekf in pairs:
@@ -556,10 +582,9 @@ def render_page(scenarios: dict, outcomes: dict, metrics: dict, claims: list, se
     lines += ["## Controller magnitude families (Figures 2 and 6)", ""]
     if design_figures:
         for caption, rel in design_figures:
-            lines += [f"![{caption}]({rel})", ""]
+            lines += [f"![{caption}]({rel})" if rel else caption, ""]
     else:
-        lines += ["Not drawn: `auv_cosim.design_curves` (figure2_family / figure6_family returning a matplotlib "
-                  "figure) is not available in this checkout.", ""]
+        lines += ["Not drawn: `auv_cosim.design_curves` is not available in this checkout.", ""]
     lines += ["All metrics of every scenario: [metrics.csv](metrics.csv).", ""]
     return "\n".join(lines)
 
