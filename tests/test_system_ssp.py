@@ -120,6 +120,28 @@ def test_start_values_switch_scenario_parameters_and_inner_step(system_ssp):
     assert _diff(fmu, plain) > 1e-3  # the overrides did change the run
 
 
+def test_parameters_report_the_value_the_run_uses(system_ssp):
+    """Before initialisation: the scenario's value until an alias or a qualified name is set."""
+    md = read_model_description(str(system_ssp))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzipdir = extract(str(system_ssp))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="system")
+    try:
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        assert fmu.getReal([vr["u0"]]) == [2.0] and fmu.getString([vr["estimator_mode"]]) == [b"full_ekf"]
+        fmu.setString([vr["scenario"]], ["fig12"])  # u0 = 1 m/s, linear estimator (ssp/scenarios/fig12.ssv)
+        assert fmu.getReal([vr["u0"]]) == [1.0] and fmu.getString([vr["estimator_mode"]]) == [b"linear"]
+        fmu.setReal([vr["u0"]], [1.5])
+        assert fmu.getReal([vr["u0"], vr["plant.u0"], vr["controller.u0"]]) == [1.5, 1.5, 1.5]
+        fmu.setReal([vr["plant.u0"]], [1.25])  # the qualified name wins for its own component
+        assert fmu.getReal([vr["plant.u0"], vr["estimator.u0"]]) == [1.25, 1.5]
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(unzipdir, ignore_errors=True)
+
+
 def _instance(path, start: dict, logger):
     md = read_model_description(str(path))
     unzipdir = extract(str(path))
