@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass
 
 #: Samples of the fallback window scan per smallest radius of curvature.
-_SCAN_PER_RADIUS = 16
+_SCAN_PER_RADIUS = 4
 #: Upper bound on the samples of one fallback scan.
 _SCAN_MAX = 4096
 
@@ -81,8 +81,9 @@ def _newton(ev, x_c: float, z_c: float, s: float, tol: float) -> tuple:
             z_n, dz_n, d2z_n = ev(s_new)
             ex_n, ez_n = s_new - x_c, z_n - z_c
             d2_new = ex_n * ex_n + ez_n * ez_n
-            # Accept a rounding-level increase: near the minimum D^2 is flat.
-            if d2_new <= d2 * (1.0 + 4e-16) + 1e-300:
+            # Near the minimum D^2 is flat to rounding: there a short step is
+            # Newton's quadratic convergence and is taken without the test.
+            if d2_new <= d2 or abs(step) <= 1e-7 * (1.0 + abs(s)):
                 break
             step *= 0.5
         else:
@@ -107,22 +108,26 @@ def _closest(profile, x_c: float, z_c: float, s0: float | None, tol: float) -> t
     if 2.0 * d * kappa < 1.0:
         return best
     # Fallback: sample the window that holds the global minimiser and refine
-    # every sampled local minimum of D^2.
+    # the sampled local minima of D that can beat the best one: D changes by
+    # at most h sqrt(1 + z*'^2) between samples h apart.
     radius = 1.0 / kappa if kappa > 0.0 else math.inf
     n = int(min(_SCAN_MAX, max(8, math.ceil(2.0 * d / radius * _SCAN_PER_RADIUS)))) + 1
     lo, h = x_c - d, 2.0 * d / (n - 1)
-    samples = []
+    dist, margin = [], []
     for i in range(n):
         s = lo + i * h
-        z = ev(s)[0]
-        samples.append((s - x_c) ** 2 + (z - z_c) ** 2)
+        z, dz, _ = ev(s)
+        dist.append(math.hypot(s - x_c, z - z_c))
+        margin.append(1.5 * h * math.sqrt(1.0 + dz * dz))
+    best_d = d
     for i in range(n):
-        here = samples[i]
-        if (i == 0 or samples[i - 1] >= here) and (i == n - 1 or samples[i + 1] >= here):
-            if abs(lo + i * h - best[0]) > h:
-                cand = _newton(ev, x_c, z_c, lo + i * h, tol)
-                if cand[4] < best[4]:
-                    best = cand
+        here = dist[i]
+        if here - margin[i] >= best_d:
+            continue
+        if (i == 0 or dist[i - 1] >= here) and (i == n - 1 or dist[i + 1] >= here) and abs(lo + i * h - best[0]) > h:
+            cand = _newton(ev, x_c, z_c, lo + i * h, tol)
+            if cand[4] < best[4]:
+                best, best_d = cand, math.sqrt(cand[4])
     return best
 
 
