@@ -23,8 +23,9 @@ def load(path: str | None) -> tuple[str, dict, str | None]:
 
     if path is None:
         path = "build/system.ssp" if os.path.isfile("build/system.ssp") else "ssp"
-    if os.path.isdir(path) and not os.path.isfile(os.path.join(path, SSD_NAME)) or (
-            os.path.isdir(path) and os.path.isdir(os.path.join(path, "scenarios"))):
+    source_dir = os.path.isdir(path) and (os.path.isdir(os.path.join(path, "scenarios"))
+                                          or not os.path.isfile(os.path.join(path, SSD_NAME)))
+    if source_dir:  # ssp/ (SSD source + scenarios/) or a plain directory of SSV files
         scenarios = scenarios_in_directory(path)
         return path, scenarios, None
     with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
