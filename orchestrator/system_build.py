@@ -9,7 +9,7 @@ Layout of the archive::
     resources/plant.fmu, estimator.fmu, controller.fmu   the components (SSD ``source``)
     resources/<scenario>.ssv         scenario parameter sets
     resources/<component>.ssv        the SSD's parameter bindings (headline scenario)
-    resources/auv_system_fmu.py, slavemodule.txt, pythonfmu/, auv_cosim/, orchestrator/
+    resources/auv_system_fmu.py, slavemodule.txt, requirements.txt, pythonfmu/, auv_cosim/, orchestrator/
                                      the system FMU's slave and the code it runs
     resources/SystemStructure.ssd    copy of the root SSD for the slave (FMI tools extract resources/ only)
 
@@ -33,6 +33,8 @@ from orchestrator.errors import UserError
 
 COMPONENTS = ("plant", "estimator", "controller")
 SLAVE_SCRIPT = Path(__file__).parent / "system_fmu" / "auv_system_fmu.py"
+#: What the slave needs beyond the components' requirements: the nested master's fmpy and its lxml.
+SYSTEM_REQUIREMENTS = ("fmpy>=0.3.20", "lxml>=4.9")
 MODEL_IDENTIFIER = "AuvSystem"  # the slave's class name, which pythonfmu uses as model identifier
 
 
@@ -52,7 +54,11 @@ def build_slave_fmu(dest: Path) -> Path:
     from orchestrator.fmu_build import _rewrite_member, add_units
     from orchestrator.system_fmu.status_shim import install_status_shim
 
-    packages = [Path(auv_cosim.__file__).parent, Path(orchestrator.__file__).parent]
+    from orchestrator.fmu_build import REQUIREMENTS
+
+    requirements = dest.parent / "requirements.txt"
+    requirements.write_text("\n".join(REQUIREMENTS + SYSTEM_REQUIREMENTS) + "\n")
+    packages = [Path(auv_cosim.__file__).parent, Path(orchestrator.__file__).parent, requirements]
     path_before = list(sys.path)
     try:
         fmu = Path(FmuBuilder.build_FMU(SLAVE_SCRIPT, dest=dest, project_files=packages))

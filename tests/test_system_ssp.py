@@ -49,7 +49,8 @@ def test_archive_holds_the_ssp_and_the_fmu_parts(system_ssp):
     assert {f"resources/{s}" for s in scenarios} <= names
     assert {f"resources/{c}.ssv" for c in COMPONENTS} <= names  # the SSD's bindings
     # FMU part: model description, pythonfmu binary, slave script and bundled packages
-    assert {"modelDescription.xml", "binaries/linux64/AuvSystem.so", "resources/auv_system_fmu.py"} <= names
+    assert {"modelDescription.xml", "binaries/linux64/AuvSystem.so", "binaries/linux64/AuvSystem_pythonfmu.so",
+            "resources/auv_system_fmu.py", "resources/requirements.txt"} <= names
     assert slave_module == "auv_system_fmu"
     assert inner_ssd == ssd
     # the bundled packages are the installed code, byte for byte
