@@ -447,7 +447,7 @@ def evaluate_claims(metrics: dict, band: float = DEFAULT_BAND) -> list[Claim]:
         "real value", "7-9 vs 3-5 (Sec. 6.2)", _verdict(flags), f"RMS(f - f_hat) lower in {sum(flags)}/{len(flags)} pairs",
         ("pair", "RMS f err linear (rad/s)", "RMS f err EKF (rad/s)", "EKF lower"), rows))
 
-    # 10 (listed before 9 on the page's order of evidence): better estimates of w and q
+    # 9. better estimates of w and q (the paper's reason for claim 3)
     rows_wq, flags_wq = [], []
     for lin, ekf in pairs:
         a, b = metrics[lin], metrics[ekf]
@@ -462,7 +462,7 @@ def evaluate_claims(metrics: dict, band: float = DEFAULT_BAND) -> list[Claim]:
         ("pair", "RMS w err lin (m/s)", "RMS w err EKF", "RMS q err lin (rad/s)", "RMS q err EKF", "both lower"),
         rows_wq))
 
-    # 9. control actions much lowered with the EKF at identical velocities
+    # 10. control actions much lowered with the EKF at identical velocities
     rows, flags = [], []
     for lin, ekf in pairs:
         bl, be = metrics[lin]["max_abs_beta"], metrics[ekf]["max_abs_beta"]
@@ -580,7 +580,9 @@ def render_page(scenarios: dict, outcomes: dict, metrics: dict, claims: list, se
               "Eight charts per scenario: (a) trajectory, (b) altitude deviation, (c) w, (d) q, (e) theta, "
               "(f) k, (g) f, (h) beta; estimates dashed.", ""]
     lines += ["## Controller magnitude families (Figures 2 and 6)", ""]
-    if design_figures:
+    if design_figures is None:
+        lines += ["Not drawn (figures switched off).", ""]
+    elif design_figures:
         for caption, rel in design_figures:
             lines += [f"![{caption}]({rel})" if rel else caption, ""]
     else:
@@ -628,7 +630,7 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
     outcomes_main = {n: o for n, o in outcomes.items() if not n.endswith(DIAGNOSTIC_SUFFIX)}
     claims = evaluate_claims(metrics, band)
     diagnostic_claims = evaluate_claims(diagnostic, band) if diagnose else []
-    design_figures = design_curve_figures(output) if figures else []
+    design_figures = design_curve_figures(output) if figures else None
     settings = {
         "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "command": command, "workers": workers, "stop_time": stop_time, "step": step, "band": band,

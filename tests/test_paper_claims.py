@@ -95,3 +95,29 @@ def test_halved_coefficients_break_the_linear_design_not_the_ekf(metrics):
 def test_ekf_handles_the_initial_offset_better(metrics, lin, ekf):
     assert metrics[ekf]["convergence_time"] < metrics[lin]["convergence_time"]
     assert metrics[ekf]["max_abs_altitude_error"] < metrics[lin]["max_abs_altitude_error"]
+
+
+@pytest.mark.xfail(reason="FW-LQG with the Figure 6 basic weights (F1 low-pass corner 0.01 rad/s) hardly moves the "
+                          "wing (max|beta| ~1 deg) and hits the floor at t = 10-25 s; see docs/report.md", strict=False)
+@pytest.mark.parametrize("name", ["fw_line", "fw_parabola", "fw_sinusoid"])
+def test_fw_lqg_design_follows_the_floor(name):
+    outcome = run_matrix({name: load_scenarios()[name]}, workers=1)[name]
+    assert outcome.results is not None and outcome.stopped is None, outcome.stopped or outcome.error
+    m = run_metrics(outcome.results)
+    assert m["min_altitude"] > 0.0 and math.isfinite(m["convergence_time"])
+
+
+def test_report_page_states_every_claim_with_a_verdict(tmp_path):
+    from orchestrator.report import HOLDS, build_report
+
+    summary = build_report(str(tmp_path), only=["fig03", "fig07", "fig32", "fig33"], workers=1, figures=False,
+                           diagnose=False)
+    page = (tmp_path / "index.md").read_text()
+    assert "| claim | paper's figures | our numbers | verdict |" in page
+    verdicts = {c.title: c.verdict for c in summary["claims"]}
+    assert verdicts["EKF convergence about 3x faster"] == HOLDS
+    assert verdicts["Halved coefficients: the linear design fails, the EKF design holds"] == HOLDS
+    assert "fig32 (linear)" in page and "(hit the floor)" in page and "](figures/" not in page  # no figures
+    assert "**fig03 (linear) vs fig07 (EKF)**" in page
+    header = (tmp_path / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["scenario", "band", "max_abs_altitude_error"]
