@@ -177,7 +177,7 @@ def test_ctrl_c_exits_130_and_keeps_the_rows_in_a_partial_file(packed_ssp, tmp_p
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                             env={**os.environ, "PYTHONPATH": str(REPO)})
     deadline = time.monotonic() + 60
-    while not (partial.exists() and partial.stat().st_size > 0) and time.monotonic() < deadline:
+    while not (partial.exists() and partial.read_text().count("\n") > 2) and time.monotonic() < deadline:
         time.sleep(0.1)  # the recorder flushes once a second
     proc.send_signal(signal.SIGINT)
     _stdout, stderr = proc.communicate(timeout=60)
