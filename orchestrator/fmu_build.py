@@ -85,11 +85,10 @@ def _slave_class(module_name: str):
     return classes[0]
 
 
-def variable_units(slave_class) -> dict[str, str]:
+def variable_units(slave_class, lib) -> dict[str, str]:
     """Unit of every Real variable of an FMU class, by variable name (``"1"`` when dimensionless)."""
-    from auv_cosim.parameters import SCHEMAS
-
-    units = {name: (unit or "1") for name, typ, _d, unit, _desc in SCHEMAS[slave_class.component] if typ is float}
+    schema = lib.parameters.SCHEMAS[slave_class.component]
+    units = {name: (unit or "1") for name, typ, _d, unit, _desc in schema if typ is float}
     for name, unit, *_ in slave_class.inputs + slave_class.outputs:
         units[name] = unit or "1"
     return units
@@ -151,6 +150,9 @@ def _stage(component: str, staging: Path) -> Path:
     shutil.copytree(Path(auv_cosim.__file__).parent, staging / "auv_cosim",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     (staging / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n")
+    from auv_fmu_adapter import LIBRARY_DIGEST_FILE, library_digest
+
+    (staging / LIBRARY_DIGEST_FILE).write_text(library_digest(staging / "auv_cosim") + "\n")
     return staging / script.name
 
 
@@ -166,17 +168,19 @@ def build_fmu(component: str, out_dir: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix=f"auv_fmu_{component}_") as tmp:
         staging = Path(tmp) / "src"
         staging.mkdir()
-        script = _stage(component, staging)
         sys.path.insert(0, str(staging))
         try:
+            script = _stage(component, staging)
             importlib.invalidate_caches()
             importlib.import_module(script.stem)
             slave_class = _slave_class(script.stem)
-            from auv_fmu_adapter import start_values_file
+            from auv_fmu_adapter import LIBRARY_DIGEST_FILE, load_library, start_values_file
 
+            lib = load_library(staging)
             start_file = staging / start_values_file(component)
-            start_file.write_text(json.dumps(slave_class.start_values(), indent=1, sort_keys=True))
-            project_files = [staging / ADAPTER_FILE.name, staging / "auv_cosim", staging / "requirements.txt", start_file]
+            start_file.write_text(json.dumps(slave_class.start_values(lib), indent=1, sort_keys=True))
+            project_files = [staging / ADAPTER_FILE.name, staging / "auv_cosim", staging / "requirements.txt",
+                             staging / LIBRARY_DIGEST_FILE, start_file]
             tmp_fmu = Path(tmp) / f"{component}.fmu"
             FmuBuilder.build_FMU(
                 script,
@@ -185,7 +189,7 @@ def build_fmu(component: str, out_dir: Path) -> Path:
                 documentation_folder=FMU_SOURCES / component / "documentation",
                 **MODEL_OPTIONS,
             )
-            units = variable_units(slave_class)
+            units = variable_units(slave_class, lib)
             _rewrite_member(tmp_fmu, "modelDescription.xml", lambda xml: add_units(xml, units))
             fd, tmp_dest = tempfile.mkstemp(suffix=".fmu", dir=out_dir)
             os.close(fd)
@@ -196,7 +200,8 @@ def build_fmu(component: str, out_dir: Path) -> Path:
             # imported; an FMU loaded later in this process must import its own copies.
             sys.path[:] = path_before
             for name in set(sys.modules) - modules_before:
-                if name.split(".")[0] in (script.stem, "auv_fmu_adapter"):
+                top = name.split(".")[0]
+                if top in (FMU_SCRIPTS[component].stem, "auv_fmu_adapter") or top.startswith("auv_cosim_"):
                     del sys.modules[name]
     return dest
 

@@ -14,36 +14,96 @@ module name shared by FMUs must carry the very same code (see docs/fmus.md).
 
 Status codes (pythonfmu 0.7.0): ``do_step`` returning False gives fmi2Discard,
 a Python exception escaping a callback gives fmi2Fatal and releases the
-instance's Python objects.  So no exception is ever allowed out of a callback:
-bad values are logged with status fmi2Error (category ``logStatusError``,
-visible when the host turns logging on) and the step is refused.  The native
-status shim that build_fmus links in front of the pythonfmu library (see
-``orchestrator/fmu_build.py``) turns those refusals into fmi2Error through the
-local variable :data:`STATUS_VARIABLE`.
+instance's Python objects (later calls, even fmi2FreeInstance, touch freed
+objects), and nothing gives fmi2Error.  So no exception is ever allowed out of
+a callback: a bad parameter or input is logged with status fmi2Error
+(category ``logStatusError``, visible when the host turns logging on), the
+local Integer :data:`STATUS_VARIABLE` is set to 3, and every ``do_step`` is
+refused (fmi2Discard) until the instance is initialised with valid values.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
+import importlib
+import importlib.util
 import json
 import math
 import pickle
+import sys
 from pathlib import Path
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from auv_cosim.parameters import SCHEMAS, defaults
-
-#: Name of the local Integer variable holding the FMI status the adapter wants
-#: reported for the last call (0 ok, 3 error).  It has value reference 0 so the
-#: native status shim can read it without parsing the model description.
+#: Name of the local Integer variable holding the status the adapter means for
+#: the last call (0 ok, 3 error) since pythonfmu cannot return fmi2Error.  It
+#: has value reference 0.
 STATUS_VARIABLE = "fmi_status"
 STATUS_OK, STATUS_ERROR = 0, 3
 
 #: DefaultExperiment of every FMU (the project's default run).
 DEFAULT_START_TIME, DEFAULT_STOP_TIME, DEFAULT_STEP = 0.0, 100.0, 0.05
+
+
+#: Resource file holding the SHA-256 of the bundled auv_cosim sources.
+LIBRARY_DIGEST_FILE = "auv_cosim.sha256"
+
+
+def library_digest(package_dir: Path) -> str:
+    """SHA-256 over the relative paths and contents of the ``*.py`` files of a package directory."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(package_dir).rglob("*.py")):
+        digest.update(path.relative_to(package_dir).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def load_library(resources):
+    """The ``auv_cosim`` package bundled in an FMU's resources, imported under a content-addressed name.
+
+    pythonfmu FMUs loaded into one process share one interpreter and one
+    ``sys.modules``: a plain ``import auv_cosim`` would give every FMU the copy
+    imported first (the host's own, or another FMU's, possibly another
+    version).  Importing the bundle as ``auv_cosim_<digest>`` lets FMUs with
+    the very same library share one module and keeps different versions apart.
+    Without a bundle (the script run from the source tree) the installed
+    ``auv_cosim`` is used.
+    """
+    package_dir = Path(resources or ".") / "auv_cosim"
+    digest_file = Path(resources or ".") / LIBRARY_DIGEST_FILE
+    if not (package_dir / "__init__.py").is_file():
+        return importlib.import_module("auv_cosim")
+    digest = digest_file.read_text().strip() if digest_file.is_file() else library_digest(package_dir)
+    name = f"auv_cosim_{digest[:16]}"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            name, package_dir / "__init__.py", submodule_search_locations=[str(package_dir)]
+        )
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    importlib.import_module(f"{name}.parameters")
+    return sys.modules[name]
+
+
+def hold_module_dict(module_globals: dict) -> None:
+    """Keep one extra reference to an FMU script's module dict; call once at the script's top level.
+
+    pythonfmu 0.7.0 (``findClass`` in PySlaveInstance.cpp) re-executes the
+    script for every fmi2Instantiate and then ``Py_DECREF``s the module dict it
+    got from the borrowed-reference ``PyModule_GetDict``: one reference too few
+    per instance.  Freed instances then let the dict's count reach zero while
+    it is still in use, and the interpreter frees it twice at exit ("corrupted
+    double-linked list", SIGABRT).  The script body runs once per
+    fmi2Instantiate, so adding one reference each time balances the books.
+    """
+    module_globals.setdefault("_pythonfmu_dict_references", []).append(module_globals)
 
 
 def start_values_file(component: str) -> str:
@@ -65,8 +125,8 @@ class ComponentSlave(Fmi2Slave):
 
     # -- component-specific hooks ------------------------------------------------
     @classmethod
-    def build(cls, parameters: dict):
-        """The library object for flat parameter values; raises ``ValueError`` for a bad value."""
+    def build(cls, lib, parameters: dict):
+        """The library object (from package ``lib``) for flat parameter values; ``ValueError`` for a bad value."""
         raise NotImplementedError
 
     def advance(self, step_size: float) -> None:
@@ -74,15 +134,15 @@ class ComponentSlave(Fmi2Slave):
         raise NotImplementedError
 
     @classmethod
-    def read_outputs(cls, model, parameters: dict) -> dict:
+    def read_outputs(cls, model) -> dict:
         """Output values of ``model``, by name."""
         raise NotImplementedError
 
     @classmethod
-    def start_values(cls) -> dict:
+    def start_values(cls, lib) -> dict:
         """Inputs' defaults and the outputs of the component built from default parameters."""
         values = {name: start for name, _u, _d, start in cls.inputs}
-        values.update(cls.read_outputs(cls.build(defaults(cls.component)), defaults(cls.component)))
+        values.update(cls.read_outputs(cls.build(lib, lib.parameters.defaults(cls.component))))
         return values
 
     # -- FMI callbacks -------------------------------------------------------------
@@ -91,7 +151,8 @@ class ComponentSlave(Fmi2Slave):
         self.default_experiment = DefaultExperiment(
             start_time=DEFAULT_START_TIME, stop_time=DEFAULT_STOP_TIME, step_size=DEFAULT_STEP
         )
-        self.parameters = defaults(self.component)
+        self.lib = load_library(self.resources)
+        self.parameters = self.lib.parameters.defaults(self.component)
         self.values = self._load_start_values()
         self.model = None
         self.failure: str | None = None
@@ -101,14 +162,14 @@ class ComponentSlave(Fmi2Slave):
                 STATUS_VARIABLE,
                 causality=Fmi2Causality.local,
                 variability=Fmi2Variability.discrete,
-                description="FMI status of the last call as the FMU sees it: 0 ok, 3 error (read by the status shim)",
+                description="status of the last call: 0 ok, 3 error (pythonfmu reports fmi2OK/fmi2Discard instead)",
                 getter=lambda: self.fmi_status,
                 setter=None,
             ),
             nested=False,
         )
         registered = set()
-        for name, typ, _default, _unit, description in SCHEMAS[self.component]:
+        for name, typ, _default, _unit, description in self.lib.parameters.SCHEMAS[self.component]:
             # A name listed twice in a schema (controller: beta_max is also a
             # vehicle coefficient) is one value in coerce(), so one variable here.
             if name in registered:
@@ -159,7 +220,7 @@ class ComponentSlave(Fmi2Slave):
         path = Path(self.resources or ".") / start_values_file(self.component)
         if path.is_file():
             return json.loads(path.read_text())
-        return self.start_values()
+        return self.start_values(self.lib)
 
     def _parameter_getter(self, name):
         return lambda: self.parameters[name]
@@ -186,8 +247,8 @@ class ComponentSlave(Fmi2Slave):
     def exit_initialization_mode(self):
         self.fmi_status = STATUS_OK
         try:
-            self.model = self.build(self.parameters)
-            self.values.update(self.read_outputs(self.model, self.parameters))
+            self.model = self.build(self.lib, self.parameters)
+            self.values.update(self.read_outputs(self.model))
             self.failure = None
         except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
             self.model = None
@@ -209,7 +270,7 @@ class ComponentSlave(Fmi2Slave):
                 return False
         try:
             self.advance(step_size)
-            self.values.update(self.read_outputs(self.model, self.parameters))
+            self.values.update(self.read_outputs(self.model))
         except Exception as exc:  # a library refusal is a refused step, not a dead instance
             self._error(f"{self.instance_name}: step at t={current_time!r} s refused: {exc}")
             return False
@@ -237,7 +298,7 @@ class ComponentSlave(Fmi2Slave):
             self.model = None
         else:
             if self.model is None:
-                self.model = self.build(self.parameters)
+                self.model = self.build(self.lib, self.parameters)
             self.model.set_state(copy.deepcopy(state["model"]))
 
     @staticmethod

@@ -8,9 +8,9 @@ altitude deviation, so this FMU closes the loop on its own.
 """
 
 import numpy as np
-from auv_fmu_adapter import ComponentSlave
+from auv_fmu_adapter import ComponentSlave, hold_module_dict
 
-from auv_cosim.parameters import make_controller
+hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 _STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
 
@@ -28,6 +28,7 @@ class AuvController(ComponentSlave):
         ("x_f_hat", "1", "estimated disturbance-model state (state feedback)", 0.0),
         ("altitude_deviation", "m", "measured altitude deviation y - y_d (output feedback)", 0.0),
         ("u", "m/s", "measured surge speed", 2.0),
+        ("altitude_valid", "1", "1: altitude_deviation is a new valid sample; 0: internal estimator predicts only", 1.0),
     )
     outputs = (
         ("beta", "rad", "wing angle command, saturated at beta_max", 0.0),
@@ -40,15 +41,16 @@ class AuvController(ComponentSlave):
         self.x_hat = np.zeros(5)
 
     @classmethod
-    def build(cls, parameters):
-        return make_controller(parameters)
+    def build(cls, lib, parameters):
+        return lib.parameters.make_controller(parameters)
 
     def advance(self, step_size):
         values, x_hat = self.values, self.x_hat
         for i, name in enumerate(_STATE_INPUTS):
             x_hat[i] = values[name]
-        self.model.step(step_size, values["u"], x_hat=x_hat, y=values["altitude_deviation"])
+        self.model.step(step_size, values["u"], x_hat=x_hat, y=values["altitude_deviation"],
+                        valid=values["altitude_valid"] >= 0.5)
 
     @classmethod
-    def read_outputs(cls, controller, parameters):
+    def read_outputs(cls, controller):
         return {"beta": controller.beta, "nu": controller.nu, "beta_unsaturated": controller.beta_unsaturated}

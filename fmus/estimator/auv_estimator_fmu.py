@@ -6,9 +6,9 @@ communication step with the applied beta held and updates with the measured
 altitude deviation at the end of the step.
 """
 
-from auv_fmu_adapter import ComponentSlave
+from auv_fmu_adapter import ComponentSlave, hold_module_dict
 
-from auv_cosim.parameters import make_estimator
+hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 
 class AuvEstimator(ComponentSlave):
@@ -19,6 +19,7 @@ class AuvEstimator(ComponentSlave):
     inputs = (
         ("altitude_deviation", "m", "measured altitude deviation y - y_d", 0.0),
         ("beta", "rad", "wing angle beta applied over the step", 0.0),
+        ("altitude_valid", "1", "1: altitude_deviation is a new valid sample (update); 0: predict only", 1.0),
     )
     outputs = (
         ("w_hat", "m/s", "estimated heave speed", 0.0),
@@ -31,14 +32,15 @@ class AuvEstimator(ComponentSlave):
     )
 
     @classmethod
-    def build(cls, parameters):
-        return make_estimator(parameters)
+    def build(cls, lib, parameters):
+        return lib.parameters.make_estimator(parameters)
 
     def advance(self, step_size):
-        self.model.step(step_size, self.values["beta"], self.values["altitude_deviation"])
+        values = self.values
+        self.model.step(step_size, values["beta"], values["altitude_deviation"], values["altitude_valid"] >= 0.5)
 
     @classmethod
-    def read_outputs(cls, estimator, parameters):
+    def read_outputs(cls, estimator):
         w, q, theta, k, x_f = estimator.x_hat
         return {
             "w_hat": float(w),

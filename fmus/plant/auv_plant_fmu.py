@@ -7,12 +7,9 @@ integrated with RK4 on the fixed internal step ``internal_step`` whatever the
 communication step.
 """
 
-from auv_fmu_adapter import ComponentSlave
+from auv_fmu_adapter import ComponentSlave, hold_module_dict
 
-from auv_cosim.parameters import make_plant
-from auv_cosim.vehicle import VehicleParams, trim_propeller_rate
-
-_TRIM_NU = trim_propeller_rate(VehicleParams(), 2.0)
+hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 
 class AuvPlant(ComponentSlave):
@@ -22,7 +19,7 @@ class AuvPlant(ComponentSlave):
     description = "AUV bottom following: nonlinear vehicle (Eqs. 1-7) over a seabed with an altimeter (Section 3)"
     inputs = (
         ("beta", "rad", "wing angle beta (saturated at beta_max inside)", 0.0),
-        ("nu", "rev/s", "propeller rotation rate nu", _TRIM_NU),
+        ("nu", "rev/s", "propeller rotation rate nu (start: surge trim at the default u0)", 0.0),
     )
     outputs = (
         ("altitude_deviation", "m", "measured altitude deviation y - y_d (altimeter, with noise)", 0.0),
@@ -38,17 +35,26 @@ class AuvPlant(ComponentSlave):
         ("theta_star", "rad", "floor slope angle theta* at the closest point", 0.0),
         ("f", "rad/s", "disturbance f = -d theta*/dt", 0.0),
         ("floor_z", "m", "floor depth at the closest point", 0.0),
+        ("altitude_valid", "1", "1 when altitude_deviation is a new valid altimeter sample, 0 when held", 0.0),
     )
 
     @classmethod
-    def build(cls, parameters):
-        return make_plant(parameters)
+    def build(cls, lib, parameters):
+        return lib.parameters.make_plant(parameters)
+
+    @classmethod
+    def start_values(cls, lib):
+        values = super().start_values(lib)
+        defaults = lib.parameters.defaults("plant")
+        vehicle = lib.parameters.make_plant(defaults).vehicle
+        values["nu"] = lib.vehicle.trim_propeller_rate(vehicle, defaults["u0"])
+        return values
 
     def advance(self, step_size):
         self.model.step(step_size, self.values["beta"], self.values["nu"])
 
     @classmethod
-    def read_outputs(cls, plant, parameters):
+    def read_outputs(cls, plant):
         return {
             "altitude_deviation": plant.altitude_deviation,
             "altitude": plant.altitude,
@@ -63,4 +69,5 @@ class AuvPlant(ComponentSlave):
             "theta_star": plant.theta_star,
             "f": plant.f,
             "floor_z": plant.floor_z,
+            "altitude_valid": float(getattr(plant, "altitude_valid", 1.0)),
         }

@@ -1,0 +1,112 @@
+"""Driving the project's FMUs from fmpy in tests: one instance wrapper and a Gauss-Seidel loop.
+
+The loop is the master's order of docs/CONTRIBUTING-HELPERS.md (plant, then
+estimator, then controller, each reading the newest outputs), written here
+with fmpy.fmi2.FMU2Slave so that the FMU tests do not depend on the project
+master.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+    fmi2CallbackFreeMemoryTYPE, calloc, free
+
+from auv_cosim.closed_loop import SIGNAL_NAMES, step_count
+
+ESTIMATE_NAMES = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
+
+
+class FmuInstance:
+    """One co-simulation instance of an FMU, initialised with typed parameter values by name."""
+
+    def __init__(self, path, instance_name: str, parameters: dict | None = None, logger=None, initialize=True):
+        self.description = read_model_description(str(path))
+        self.unzip_dir = extract(str(path))
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.fmu = FMU2Slave(
+            guid=self.description.guid,
+            unzipDirectory=self.unzip_dir,
+            modelIdentifier=self.description.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.callbacks = None
+        if logger is not None:
+            # logger(component_environment, instance_name, status, category, message), bytes strings
+            self.callbacks = fmi2CallbackFunctions()
+            self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+            self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu.instantiate(loggingOn=logger is not None, callbacks=self.callbacks)
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in (parameters or {}).items():
+            self.set_parameter(name, value)
+        if initialize:
+            self.fmu.exitInitializationMode()
+
+    def vr(self, name: str) -> int:
+        return self.variables[name].valueReference
+
+    def set_parameter(self, name: str, value) -> None:
+        var = self.variables[name]
+        if var.type == "Real":
+            self.fmu.setReal([var.valueReference], [float(value)])
+        elif var.type == "Integer":
+            self.fmu.setInteger([var.valueReference], [int(value)])
+        else:
+            self.fmu.setString([var.valueReference], [str(value)])
+
+    def get(self, *names) -> list[float]:
+        return self.fmu.getReal([self.vr(n) for n in names])
+
+    def set(self, **values) -> None:
+        self.fmu.setReal([self.vr(n) for n in values], [float(v) for v in values.values()])
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+
+def run_fmpy_loop(fmus: dict, plant_values: dict, estimator_values: dict, controller_values: dict,
+                  stop_time: float, step: float) -> dict:
+    """Gauss-Seidel closed loop of the three FMUs; returns arrays named like ``run_reference``."""
+    plant = FmuInstance(fmus["plant"], "plant", plant_values)
+    estimator = FmuInstance(fmus["estimator"], "estimator", estimator_values)
+    controller = FmuInstance(fmus["controller"], "controller", controller_values)
+    plant_names = ("x_c", "z_c", "floor_z", "altitude", "altitude_error", "altitude_deviation", "u", "w", "q",
+                   "theta_c", "theta", "theta_star", "f")
+    estimator_names = ESTIMATE_NAMES + ("f_hat",)
+    rows = []
+
+    def record(t):
+        row = dict(zip(plant_names, plant.get(*plant_names)))
+        row.update(zip(estimator_names, estimator.get(*estimator_names)))
+        row["beta"], row["nu"] = controller.get("beta", "nu")
+        rows.append([t] + [row[name] for name in SIGNAL_NAMES])
+
+    try:
+        record(0.0)
+        for k in range(step_count(stop_time, step)):
+            t = k * step
+            beta, nu = controller.get("beta", "nu")
+            plant.set(beta=beta, nu=nu)
+            plant.fmu.doStep(t, step)
+            deviation, u = plant.get("altitude_deviation", "u")
+            estimator.set(altitude_deviation=deviation, beta=beta)
+            estimator.fmu.doStep(t, step)
+            estimates = estimator.get(*ESTIMATE_NAMES)
+            controller.set(altitude_deviation=deviation, u=u, **dict(zip(ESTIMATE_NAMES, estimates)))
+            controller.fmu.doStep(t, step)
+            record((k + 1) * step)
+    finally:
+        for instance in (plant, estimator, controller):
+            instance.close()
+    data = np.array(rows)
+    return {name: data[:, i] for i, name in enumerate(("time",) + SIGNAL_NAMES)}

@@ -1,0 +1,138 @@
+"""The three FMUs pass fmpy's and fmu-manipulation-toolbox's FMI 2.0 checks and describe themselves fully."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from auv_cosim.parameters import SCHEMAS
+from fmu_helpers import FmuInstance
+
+COMPONENTS = ("plant", "estimator", "controller")
+BIN = Path(sys.executable).parent
+
+
+def _model_description(fmu: Path) -> ET.Element:
+    with zipfile.ZipFile(fmu) as archive:
+        return ET.fromstring(archive.read("modelDescription.xml"))
+
+
+def _run_concurrently(commands: dict) -> dict:
+    """Run the commands side by side (each is a fresh interpreter: seconds of start-up)."""
+    processes = {key: subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                 for key, cmd in commands.items()}
+    results = {}
+    for key, process in processes.items():
+        output, _ = process.communicate(timeout=300)
+        results[key] = (process.returncode, output)
+    return results
+
+
+def test_fmpy_validate_reports_no_problems(built_fmus):
+    results = _run_concurrently({c: [str(BIN / "fmpy"), "validate", str(built_fmus[c])] for c in COMPONENTS})
+    for component, (returncode, output) in results.items():
+        assert returncode == 0 and "No problems found." in output, (component, output)
+
+
+def test_fmutool_check_passes(built_fmus):
+    results = _run_concurrently(
+        {c: [str(BIN / "fmutool"), "-input", str(built_fmus[c]), "-check"] for c in COMPONENTS})
+    for component, (returncode, output) in results.items():
+        assert returncode == 0, (component, output)
+        assert "This FMU seems to be compliant with FMI-2.0." in output, (component, output)
+        assert "No semantic error against the FMI-2 standard." in output, (component, output)
+        assert "ERROR" not in output, (component, output)
+
+
+@pytest.mark.parametrize("component", COMPONENTS)
+def test_every_variable_has_unit_description_and_schema_parameters(built_fmus, component):
+    root = _model_description(built_fmus[component])
+    defined_units = {u.get("name") for u in root.find("UnitDefinitions")}
+    variables = {v.get("name"): v for v in root.iter("ScalarVariable")}
+    for name, var in variables.items():
+        assert var.get("description"), name
+        real = var.find("Real")
+        if real is not None:
+            assert real.get("unit") in defined_units, name
+    # Parameters are exactly the schema (same names, types, defaults, units).
+    fmi_type = {float: "Real", int: "Integer", str: "String"}
+    schema = {name: (typ, default, unit) for name, typ, default, unit, _d in SCHEMAS[component]}
+    parameters = {n: v for n, v in variables.items() if v.get("causality") == "parameter"}
+    assert set(parameters) == set(schema)
+    for name, (typ, default, unit) in schema.items():
+        var = parameters[name]
+        node = var.find(fmi_type[typ])
+        assert node is not None, name
+        assert var.get("variability") == "fixed" and var.get("initial") == "exact"
+        if typ is float:
+            assert float(node.get("start")) == pytest.approx(default, rel=1e-15, abs=0.0)
+            assert node.get("unit") == (unit or "1")
+        else:
+            assert typ(node.get("start")) == default
+    outputs = [v for v in variables.values() if v.get("causality") == "output"]
+    assert outputs and all(v.get("initial") == "exact" for v in outputs)
+
+
+@pytest.mark.parametrize("component", COMPONENTS)
+def test_archive_has_experiment_documentation_requirements_and_the_same_library(built_fmus, component):
+    root = _model_description(built_fmus[component])
+    experiment = root.find("DefaultExperiment")
+    assert float(experiment.get("stopTime")) == 100.0 and float(experiment.get("stepSize")) == 0.05
+    cosim = root.find("CoSimulation")
+    assert cosim.get("canGetAndSetFMUstate") == "true"
+    with zipfile.ZipFile(built_fmus[component]) as archive:
+        names = set(archive.namelist())
+        assert "documentation/index.html" in names
+        assert "Eq" in archive.read("documentation/index.html").decode()
+        requirements = archive.read("resources/requirements.txt").decode().split()
+        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy", "control"}
+        assert f"resources/auv_{component}_fmu.py" in names
+        digest = archive.read("resources/auv_cosim.sha256").decode().strip()
+    # One library for all three: the same content digest in every FMU.
+    digests = set()
+    for other in COMPONENTS:
+        with zipfile.ZipFile(built_fmus[other]) as archive:
+            digests.add(archive.read("resources/auv_cosim.sha256").decode().strip())
+    assert digests == {digest}
+
+
+def test_invalid_parameter_is_logged_by_name_and_steps_are_refused(built_fmus):
+    messages = []
+
+    def logger(component_environment, instance_name, status, category, message):
+        messages.append((status, message.decode()))
+
+    plant = FmuInstance(built_fmus["plant"], "bad_plant", {"u0": -1.0}, logger=logger)
+    try:
+        # pythonfmu 0.7.0 cannot return fmi2Error: the call returns and the error is logged.
+        assert any(status == 3 and "u0=-1.0" in text for status, text in messages), messages
+        assert plant.fmu.getInteger([plant.vr("fmi_status")]) == [3]
+        with pytest.raises(FMICallException) as refused:
+            plant.fmu.doStep(0.0, 0.05)
+        assert refused.value.status == 2  # fmi2Discard, the instance stays usable
+        assert plant.get("u") == [2.0]  # outputs keep their start values
+    finally:
+        plant.close()
+
+
+def test_non_finite_input_is_refused_not_fatal(built_fmus):
+    messages = []
+    controller = FmuInstance(built_fmus["controller"], "ctl", {},
+                             logger=lambda *args: messages.append((args[2], args[4].decode())))
+    try:
+        controller.set(w_hat=float("nan"))
+        with pytest.raises(FMICallException) as refused:
+            controller.fmu.doStep(0.0, 0.05)
+        assert refused.value.status == 2
+        assert any("w_hat=nan" in text for _s, text in messages), messages
+        controller.set(w_hat=0.0)
+        controller.fmu.doStep(0.0, 0.05)  # the same instance steps on
+        assert controller.fmu.getInteger([controller.vr("fmi_status")]) == [0]
+    finally:
+        controller.close()
