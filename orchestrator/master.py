@@ -179,7 +179,7 @@ class FmuLog:
         self.messages: list[str] = []
 
     def __call__(self, _env, _instance, status, _category, message):
-        if status >= 2:  # discard, error, fatal
+        if status >= 3:  # error, fatal
             self.messages.append(message.decode("utf-8", "replace").strip())
 
     def last(self) -> str:
@@ -312,7 +312,8 @@ class FmuSystem:
                            out_vrs=[variables[v].valueReference for v in wanted[c.name]],
                            out_lo=lo, out_hi=lo + len(wanted[c.name]))
             lo = slave.out_hi
-            self._call(slave, "instantiate", fmu.instantiate, callbacks=callbacks)
+            # loggingOn: pythonfmu forwards the FMU's messages only then; kept for the error messages.
+            self._call(slave, "instantiate", fmu.instantiate, callbacks=callbacks, loggingOn=True)
             self.slaves.append(slave)
             self._call(slave, "setupExperiment", fmu.setupExperiment, startTime=0.0, stopTime=stop_time)
             self._call(slave, "set parameters", _set_values, fmu, variables, values.get(c.name, {}))
@@ -326,25 +327,38 @@ class FmuSystem:
 
     @staticmethod
     def _call(slave, what, function, *args, **kwargs):
+        logged = len(slave.log.messages)
         try:
-            return function(*args, **kwargs)
+            result = function(*args, **kwargs)
         except Exception as exc:
             detail = slave.log.last() or str(exc)
             raise UserError(f"{slave.name}: {what} failed: {detail}") from None
+        if len(slave.log.messages) > logged:  # an FMU may report a bad parameter with an OK status
+            raise UserError(f"{slave.name}: {what} failed: {slave.log.last()}")
+        return result
 
     def step(self, t: float, h: float) -> None:
         """One Gauss-Seidel step [t, t + h]: each slave's inputs from the latest outputs, step, read outputs."""
         buf = self.buffer
-        for s in self.slaves:
-            if s.in_vrs:
-                s.fmu.setReal(s.in_vrs, [buf[i] for i in s.in_src])
-            s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-            buf[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+        s = None
+        try:
+            for s in self.slaves:
+                if s.in_vrs:
+                    s.fmu.setReal(s.in_vrs, [buf[i] for i in s.in_src])
+                s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                buf[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+        except Exception:
+            self.failed = s  # for failure(): which FMU refused
+            raise
+
+    failed = None
 
     def failure(self, exc: Exception, t: float) -> UserError:
-        for s in self.slaves:
-            if s.log.messages:
-                return UserError(f"{s.name}: doStep at t={t:g} s failed: {s.log.last()}")
+        """One line for an exception of :meth:`step`: the FMU that failed and its last error message."""
+        s = self.failed
+        if s is not None:
+            detail = s.log.last() or str(exc)
+            return UserError(f"{s.name} ({self.system.component(s.name).source}): doStep at t={t:g} s failed: {detail}")
         return UserError(f"doStep at t={t:g} s failed: {exc}")
 
     def row(self, t: float) -> tuple:

@@ -135,6 +135,14 @@ def test_unknown_parameter_is_caught_against_the_fmu_too(packed_ssp, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
+def test_value_the_fmu_refuses_fails_at_initialisation_with_its_message(packed_ssp, tmp_path):
+    # The FMU reports a bad value through its logger (status OK); the master turns it into one line.
+    with pytest.raises(UserError, match="plant: initialisation failed: .*seabed kind 'moon' is not one of line"):
+        run_ssp(str(packed_ssp), start_values={"plant.seabed_kind": "moon"}, output_file=str(tmp_path / "r.csv"))
+    assert list(tmp_path.iterdir()) == []
+
+
 def _read_csv(path):
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
