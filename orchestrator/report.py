@@ -104,9 +104,23 @@ def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = D
         from auv_cosim.parameters import coerce
         from orchestrator.master import run_ssp  # imported lazily: only the --cosim path needs FMUs
 
+        from auv_cosim.faults import RunStopped
+        from orchestrator.errors import CollisionError
+
         start_values = [(f"{c}.{p}", v) for c in ("plant", "estimator", "controller")
                         for p, v in coerce(c, values[c]).items()]
-        result = run_ssp(ssp_path, start_values=start_values, stop_time=stop_time, step_size=step, progress=False)
+        with tempfile.TemporaryDirectory(prefix="auv_report_") as tmp:
+            csv_path = os.path.join(tmp, "run.csv")  # streamed, so a collision keeps the rows up to it
+            try:
+                result = run_ssp(ssp_path, start_values=start_values, stop_time=stop_time, step_size=step,
+                                 output_file=csv_path, progress=False)
+            except CollisionError as exc:
+                with open(csv_path + ".partial") as fh:
+                    header = fh.readline().strip().split(",")
+                    data = np.loadtxt(fh, delimiter=",", ndmin=2)
+                stopped = RunStopped(str(exc).split(" (", 1)[0], float(data[-1, 0]))
+                stopped.results = {name: data[:, i] for i, name in enumerate(header)}
+                raise stopped from None
         return {name: np.asarray(column) for name, column in result.items()}
     from auv_cosim.closed_loop import run_reference
 

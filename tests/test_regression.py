@@ -23,8 +23,9 @@ from orchestrator.report import (REFERENCE_COLUMNS, REFERENCE_DIRECTORY, downsam
 
 SCENARIOS = load_scenarios()
 WITH_REFERENCE = sorted(n for n in SCENARIOS if os.path.exists(os.path.join(REFERENCE_DIRECTORY, f"{n}_ref.csv")))
-#: Through the FMUs: the headline, both estimators, every floor, u0 = 1 and 3, saturation, offset, halved coefficients.
-COSIM_SUBSET = ("fig03", "fig07", "fig09", "fig13", "fig22", "fig25", "fig29", "fig33")
+#: Through the FMUs: the headline, both estimators, every floor, u0 = 1 and 3, saturation, offset, halved
+#: coefficients (fig32 hits the floor: the stop and the rows up to it must match too).
+COSIM_SUBSET = ("fig03", "fig07", "fig09", "fig13", "fig22", "fig25", "fig29", "fig32", "fig33")
 
 
 def _run(name, **kw):
