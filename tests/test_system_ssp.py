@@ -155,7 +155,7 @@ def _instance(path, start: dict, logger):
     callbacks.logger = fmi2CallbackLoggerTYPE(logger)
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    fmu.instantiate(callbacks=callbacks, loggingOn=False)  # errors are logged even so (the shim keeps logging on)
     fmu.setupExperiment(startTime=0.0)
     variables = {v.name: v for v in md.modelVariables}
     for name, value in start.items():

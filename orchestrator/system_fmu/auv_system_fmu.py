@@ -128,11 +128,21 @@ class AuvSystem(Fmi2Slave):
             self._failure = f"system FMU: initialisation failed: {exc}"
             self._error(self._failure)
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
+    _start_time = 0.0
+
     def do_step(self, current_time, step_size):
         self.fmi_status = STATUS_OK
         run = self._run
         if run is None:
             self._error(self._failure or "system FMU: fmi2DoStep before a successful initialisation")
+            return False
+        expected = self._start_time + run.time
+        if abs(current_time - expected) > 1e-9 * max(1.0, abs(expected)):
+            self._error(f"system FMU: fmi2DoStep at t={current_time!r} s but the system is at t={expected!r} s "
+                        "(it only steps forward from the last communication point)")
             return False
         h = run.step_size
         n = round(step_size / h) if math.isfinite(step_size) else 0

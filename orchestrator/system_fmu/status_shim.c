@@ -9,7 +9,9 @@
  * each one to the pythonfmu library next to it (<this file's name without .so>
  * + "_pythonfmu.so") and, after a call that runs Python code and returned
  * fmi2OK or fmi2Discard, reads value reference 0: 3 turns the result into
- * fmi2Error.  Everything else passes through unchanged.
+ * fmi2Error.  pythonfmu also drops every log message while debug logging is
+ * off, so the shim keeps it on (the slave logs errors only, which FMI wants
+ * reported anyway).  Everything else passes through unchanged.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -81,13 +83,15 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                                      const void* functions, fmi2Boolean visible, fmi2Boolean logging)
 {
     FORWARD(fmi2Component, fmi2Instantiate);
-    return p ? p(name, type, guid, resources, functions, visible, logging) : NULL;
+    (void)logging; /* pythonfmu drops every message while logging is off; errors must reach the host */
+    return p ? p(name, type, guid, resources, functions, visible, 1) : NULL;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) { FORWARD(void, fmi2FreeInstance); if (p) p(c); }
 
+/* Logging stays on: the slave logs nothing but errors, and those are reported whatever the host asks. */
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
-{ FORWARD(fmi2Status, fmi2SetDebugLogging); return p ? p(c, on, n, cats) : 4; }
+{ FORWARD(fmi2Status, fmi2SetDebugLogging); return p ? p(c, 1, on ? n : 0, on ? cats : NULL) : 4; }
 
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real start,
                                       fmi2Boolean sd, fmi2Real stop)
