@@ -65,9 +65,9 @@ def run(plant_values: dict, controller_values: dict, stop_time: float = 100.0, s
     loop, x0 = build_loop(coerce("plant", plant_values), coerce("controller", controller_values))
     n = int(round(stop_time / step))
     t_eval = np.linspace(0.0, n * step, n + 1)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     response = control.input_output_response(loop, t_eval, 0.0, X0=x0)
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     y = np.asarray(response.outputs)[0]
-    return {"wall_s": wall, "build_s": started - build_started, "steps": n,
+    return {"wall_s": wall, "cpu_s": cpu, "build_s": started - build_started, "steps": n,
             "max_abs_altitude_error": float(np.max(np.abs(y))), "final_altitude_error": float(y[-1])}

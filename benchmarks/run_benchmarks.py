@@ -62,6 +62,7 @@ class Timers:
         self.durations = defaultdict(list)  #: per-call wall times (s)
         self.starts = defaultdict(list)  #: per-call start times (s, perf_counter)
         self.first = {}
+        self.first_cpu = {}  #: process CPU time (s) at the first call
         self._undo = []
 
     def median(self, key: str) -> float:
@@ -72,12 +73,14 @@ class Timers:
         own = isinstance(owner, type) and attribute in owner.__dict__
         original = getattr(owner, attribute)
         total, calls, first, clock = self.total, self.calls, self.first, time.perf_counter
+        first_cpu, cpu_clock = self.first_cpu, time.process_time
         durations, starts = self.durations[key].append, self.starts[key].append
 
         if first_only:  # just stamp the first call (cheap)
             def stamped(*args, **kwargs):
                 if key not in first:
                     first[key] = clock()
+                    first_cpu[key] = cpu_clock()
                 return original(*args, **kwargs)
             setattr(owner, attribute, stamped)
         else:
@@ -85,6 +88,7 @@ class Timers:
                 started = clock()
                 if key not in first:
                     first[key] = started
+                    first_cpu[key] = cpu_clock()
                 try:
                     return original(*args, **kwargs)
                 finally:
@@ -156,6 +160,11 @@ def loop_window(timers: Timers) -> float:
     return timers.first["terminate"] - timers.first["doStep"]
 
 
+def loop_cpu(timers: Timers) -> float:
+    """Process CPU time (s) of the loop window: the work done, whatever else runs on the machine."""
+    return timers.first_cpu["terminate"] - timers.first_cpu["doStep"]
+
+
 def step_statistics(timers: Timers, fmus_per_step: int = 3) -> dict:
     """Median macro-step time, doStep time and their difference (s) from the doStep call trace.
 
@@ -177,16 +186,32 @@ def step_statistics(timers: Timers, fmus_per_step: int = 3) -> dict:
 
 
 def bench_monolithic(cfg) -> dict:
-    from auv_cosim.closed_loop import run_reference
+    """iterate_reference (what run_reference and ``--monolithic`` run), rows kept in memory like a recorder."""
+    from auv_cosim.closed_loop import SIGNAL_NAMES, iterate_reference
 
     v = scenario_values(cfg.scenario)
-    walls = []
+    best, walls = None, []
     for _ in range(cfg.repeat):
-        started = time.perf_counter()
-        r = run_reference(v["plant"], v["estimator"], v["controller"], cfg.stop_time, cfg.step)
-        walls.append(time.perf_counter() - started)
-    n = len(r["time"]) - 1
-    return {"steps": n, "wall_s": min(walls), "loop_s": min(walls), "max_abs_altitude_error": _max_abs(r)}
+        clock = time.perf_counter
+        started = clock()
+        rows = iterate_reference(v["plant"], v["estimator"], v["controller"], cfg.stop_time, cfg.step)
+        kept = [next(rows)]  # building the components (designs, filters) happens here
+        cpu_started = time.process_time()
+        marks = [clock()]
+        for row in rows:
+            kept.append(row)
+            marks.append(clock())
+        cpu = time.process_time() - cpu_started
+        wall = marks[-1] - started
+        marks = np.asarray(marks)
+        result = {"steps": len(kept) - 1, "wall_s": wall, "loop_s": float(marks[-1] - marks[0]), "cpu_s": cpu,
+                  "median_step_s": float(np.median(np.diff(marks))),
+                  "max_abs_altitude_error": float(np.max(np.abs(
+                      np.asarray(kept)[:, 1 + SIGNAL_NAMES.index("altitude_error")])))}
+        walls.append(wall)
+        best = result if best is None or result["loop_s"] < best["loop_s"] else best
+    best["wall_s"] = min(walls)
+    return best
 
 
 def bench_pycontrol(cfg) -> dict:
@@ -205,7 +230,7 @@ def bench_pycontrol(cfg) -> dict:
 def bench_master(cfg) -> dict:
     from orchestrator.master import run_ssp
 
-    best = None
+    best, walls = None, []
     for _ in range(cfg.repeat):
         timers = Timers()
         wrap_fmpy(timers)
@@ -217,11 +242,14 @@ def bench_master(cfg) -> dict:
         finally:
             timers.restore()
         n = len(r["time"]) - 1
-        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
+        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "cpu_s": loop_cpu(timers),
+                  "doStep_s": timers.total["doStep"],
                   "doStep_calls": timers.calls["doStep"], "max_abs_altitude_error": _max_abs(r),
                   **step_statistics(timers)}
+        walls.append(wall)
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+    best["wall_s"] = min(walls)  # the first run in a process also pays the imports
     return best
 
 
@@ -252,7 +280,7 @@ def bench_fmpy(cfg) -> dict:
 
     _fmpy_string_parameters()
     parameter_set = read_ssv(str(scenario_path(cfg.scenario)), validate=False)
-    best = None
+    best, walls = None, []
     for _ in range(cfg.repeat):
         timers = Timers()
         wrap_fmpy(timers)
@@ -263,12 +291,14 @@ def bench_fmpy(cfg) -> dict:
         finally:
             timers.restore()
         n = timers.calls["doStep"] // 3  # fmpy steps while time < stop: float accumulation may add one
-        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "doStep_s": timers.total["doStep"],
-                  "doStep_calls": timers.calls["doStep"],
+        result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "cpu_s": loop_cpu(timers),
+                  "doStep_s": timers.total["doStep"], "doStep_calls": timers.calls["doStep"],
                   "max_abs_altitude_error": float(np.max(np.abs(r["plant.altitude_error"]))),
                   **step_statistics(timers)}
+        walls.append(wall)
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
+    best["wall_s"] = min(walls)
     best["note"] = "Jacobi order (every FMU stepped on the previous outputs); String parameters set via a shim"
     return best
 
@@ -302,9 +332,11 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
         execution.step(1)  # initialisation and the first step
         have_python = wrap_python_do_step(timers)
         clock, marks = time.perf_counter, [time.perf_counter()]
+        cpu_started = time.process_time()
         for _ in range(n - 1):  # one step per call, to time each (a ctypes call, ~1 us, per step)
             execution.step(1)
             marks.append(clock())
+        cpu = time.process_time() - cpu_started  # all threads of the process, libcosim's included
         timers.restore()
         marks = np.asarray(marks)
         loop = float(marks[-1] - marks[0])
@@ -319,7 +351,7 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
         _steps, _times, values = observer.time_series_real_samples(index[slave], references[(slave, variable)], 0,
                                                                    n + 1)
         wall = time.perf_counter() - started
-        result = {"steps": n - 1, "wall_s": wall, "loop_s": loop,
+        result = {"steps": n - 1, "wall_s": wall, "loop_s": loop, "cpu_s": cpu,
                   "python_do_step_s": timers.total["python_do_step"] if have_python else math.nan,
                   "python_do_step_calls": timers.calls["python_do_step"],
                   "max_abs_altitude_error": float(np.max(np.abs(values))) if len(values) else math.nan,
@@ -507,23 +539,27 @@ def print_report(cfg, results: dict, errors: dict) -> None:
       f"distributed {m['distributed']}")
     p(f"scenario {cfg.scenario}, stop time {cfg.stop_time:g} s, step {cfg.step:g} s, SSP {cfg.ssp}, "
       f"best of {cfg.repeat}")
+    load = cfg.load_average
+    p(f"load average (1 min) at start {load[0]:.2f}, at end {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     p("")
     rows = [k for k in ("monolithic", "master", "fmpy", "libcosim", "pycontrol") if k in results]
     if rows:
-        p("throughput (loop: stepping and recording, without loading; best of the repeats) and overhead outside")
-        p("the FMUs' doStep (mean = total / steps; median over macro steps, robust to other load on the machine):")
-        p(f"{'run':<12}{'steps':>6}{'wall s':>8}{'loop s':>8}{'steps/s':>9}{'us/step':>9}{'median':>8}"
+        p("throughput: loop = stepping and recording, without loading the FMUs (best of the repeats); wall and")
+        p("process CPU time per macro step (CPU: the work done, whatever else runs on the machine); overhead =")
+        p("wall time outside the FMUs' doStep (mean = total / steps; median over the macro steps, robust to load):")
+        p(f"{'run':<11}{'steps':>6}{'wall s':>8}{'loop s':>8}{'steps/s':>9}{'us/step':>9}{'median':>8}{'cpu us':>8}"
           f"{'overhead mean':>15}{'median':>8}{'max|y-yd|':>11}")
         for k in rows:
             r = results[k]
             mean_overhead = per_step_us(r, "overhead_s") if "overhead_s" in r else math.nan
             median = 1e6 * r.get("median_step_s", math.nan)
             median_overhead = 1e6 * r.get("median_overhead_s", math.nan)
+            cpu = per_step_us(r, "cpu_s") if "cpu_s" in r else math.nan
             mark = "*" if r.get("overhead_derived") else " "
-            p(f"{k:<12}{r['steps']:>6}{r['wall_s']:>8.3f}{r['loop_s']:>8.3f}{r['steps'] / r['loop_s']:>9.0f}"
-              f"{per_step_us(r, 'loop_s'):>9.1f}{median:>8.1f}{mean_overhead:>14.1f}{mark}{median_overhead:>8.1f}"
-              f"{r.get('max_abs_altitude_error', math.nan):>11.4f}")
-        p("  times in us per macro step; max|y-yd| in m over the run")
+            p(f"{k:<11}{r['steps']:>6}{r['wall_s']:>8.3f}{r['loop_s']:>8.3f}{r['steps'] / r['loop_s']:>9.0f}"
+              f"{per_step_us(r, 'loop_s'):>9.1f}{median:>8.1f}{cpu:>8.1f}{mean_overhead:>14.1f}{mark}"
+              f"{median_overhead:>8.1f}{r.get('max_abs_altitude_error', math.nan):>11.4f}")
+        p("  times in us per macro step; max|y-yd| in m over the run (Jacobi masters and the continuous loop differ)")
         if any(results[k].get("overhead_derived") for k in rows):
             p("  * libcosim: doStep is not visible from Python; overhead = loop - the slaves' Python do_step -")
             p("    the per-call FMI crossing cost measured under fmpy on the same FMUs (breakdown part)")
@@ -531,32 +567,39 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             if results[k].get("note"):
                 p(f"  {k}: {results[k]['note']}")
         p("")
-        p("ratios (loop time per macro step, same invocation; > 1: the first is faster):")
-        rate = {k: results[k]["steps"] / results[k]["loop_s"] for k in rows}
-        wall_rate = {k: results[k]["steps"] / results[k]["wall_s"] for k in rows}
+        p("ratios of loop time per macro step, measured in this one invocation (> 1: the first is faster):")
+        p(f"  {'':<24}{'wall':>8}{'CPU':>8}{'median wall':>13}{'end to end':>12}")
+
+        def ratio(a, b, key):
+            ra, rb = results[a], results[b]
+            if key not in ra or key not in rb:
+                return math.nan
+            return (rb[key] / rb["steps"]) / (ra[key] / ra["steps"]) if key != "median_step_s" else rb[key] / ra[key]
+
         pairs = [("master", "fmpy"), ("master", "libcosim"), ("monolithic", "master"),
                  ("master", "pycontrol"), ("monolithic", "pycontrol")]
         for a, b in pairs:
-            if a in rate and b in rate:
-                p(f"  {a:>10} vs {b:<10} {rate[a] / rate[b]:6.2f}x   (end to end incl. loading: "
-                  f"{wall_rate[a] / wall_rate[b]:.2f}x)")
+            if a in results and b in results:
+                p(f"  {a + ' vs ' + b:<24}{ratio(a, b, 'loop_s'):>7.2f}x{ratio(a, b, 'cpu_s'):>7.2f}x"
+                  f"{ratio(a, b, 'median_step_s'):>12.2f}x{ratio(a, b, 'wall_s'):>11.2f}x")
         targets = []
-        if "master" in rate and "pycontrol" in rate:
-            targets.append(("co-simulation >= 5x python-control", rate["master"] / rate["pycontrol"], 5.0, ""))
-        if "monolithic" in rate and "pycontrol" in rate:
-            targets.append(("monolithic >= 10x python-control", rate["monolithic"] / rate["pycontrol"], 10.0, ""))
+        for a, goal in (("master", 5.0), ("monolithic", 10.0)):
+            if a in results and "pycontrol" in results:
+                label = "co-simulation" if a == "master" else a
+                targets.append((f"{label} >= {goal:g}x python-control", ratio(a, "pycontrol", "loop_s"),
+                                ratio(a, "pycontrol", "cpu_s"), goal))
         for other in ("fmpy", "libcosim"):
             if "master" in results and other in results and "median_overhead_s" in results[other]:
                 mine, theirs = results["master"], results[other]
                 mean_ratio = (mine["overhead_s"] / mine["steps"]) / (theirs["overhead_s"] / theirs["steps"])
-                ratio = mine["median_overhead_s"] / theirs["median_overhead_s"]
-                targets.append((f"master overhead <= 0.5 x {other}'s (median)", ratio, -0.5,
-                                f"(mean: {mean_ratio:.2f})"))
+                targets.append((f"master overhead <= 0.5 x {other}'s", mean_ratio,
+                                mine["median_overhead_s"] / theirs["median_overhead_s"], -0.5))
         if targets:
-            p("targets:")
-            for label, value, goal, extra in targets:
-                ok = value <= -goal if goal < 0 else value >= goal
-                p(f"  {label:<46} measured {value:6.2f}  {'met' if ok else 'NOT met'} {extra}")
+            p("targets (speed ratios: wall and CPU; overhead ratios: mean and median per step):")
+            for label, first, second, goal in targets:
+                ok = (lambda v: v <= -goal) if goal < 0 else (lambda v: v >= goal)
+                p(f"  {label:<42}{first:7.2f} {'met' if ok(first) else 'NOT met':<8}{second:7.2f} "
+                  f"{'met' if ok(second) else 'NOT met'}")
         p("")
     if "breakdown" in results:
         b = results["breakdown"]
@@ -616,6 +659,7 @@ def main(argv=None) -> int:
     if cfg.memory_child:
         _memory_child(cfg)
         return 0
+    cfg.load_average = os.getloadavg()
     parts = [p for p in (cfg.only or PARTS) if p not in cfg.skip]
     needs_ssp = {"master", "fmpy", "libcosim", "breakdown", "memory"} | ({"sweep"} if not cfg.sweep_monolithic else set())
     if needs_ssp & set(parts) and not cfg.ssp.is_file():
