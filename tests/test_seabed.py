@@ -107,9 +107,10 @@ def test_random_floor_is_seeded_band_limited_and_has_the_rms_height():
     other = RandomRoughFloor(rms=1.5, wavelength=40.0, seed=8)
     assert floor.z(123.4) == again.z(123.4) and floor.z(123.4) != other.z(123.4)
     # Independent of the sum: sample it and look at it with an FFT.
-    dx, n = 0.5, 2**17
+    dx, n = 1.0, 2**15
     x = np.arange(n) * dx
     z = np.array([floor.z(v) for v in x])
+    np.testing.assert_allclose(z[::97], sum(a * np.sin(k * x[::97] + phi) for a, k, phi in floor.terms), atol=1e-9)
     assert np.sqrt(np.mean(z**2)) == pytest.approx(1.5, rel=0.05)
     spectrum = np.abs(np.fft.rfft(z * np.hanning(n))) ** 2
     k = 2 * np.pi * np.fft.rfftfreq(n, dx)
