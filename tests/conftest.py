@@ -36,3 +36,17 @@ def system_ssp(built_fmus, tmp_path_factory):
     repo = Path(__file__).resolve().parent.parent
     out = tmp_path_factory.mktemp("system") / "system.ssp"
     return build_system_ssp(out, built_fmus, repo / "ssp" / "SystemStructure.ssd", repo / "ssp" / "scenarios")
+
+
+@pytest.fixture(scope="session")
+def reference_matrix_runs():
+    """Every scenario of ssp/scenarios run once per session through the reference loop on 2 processes.
+
+    ``{name: orchestrator.report.Outcome}`` (results kept up to a collision,
+    ``outcome.stopped`` set), 100 s at 0.05 s; shared by the regression and
+    paper-claim tests so the matrix runs once.
+    """
+    from auv_cosim.scenarios import load_scenarios
+    from orchestrator.report import run_matrix
+
+    return run_matrix(load_scenarios(), workers=2)

@@ -12,8 +12,7 @@ import math
 import pytest
 
 from auv_cosim.metrics import run_metrics
-from auv_cosim.scenarios import load_scenarios
-from orchestrator.report import PAIRS, SPEED_FAMILIES, run_matrix
+from orchestrator.report import PAIRS, SPEED_FAMILIES
 
 pytestmark = pytest.mark.slow
 
@@ -22,9 +21,8 @@ EXCITED_PAIRS = [(a, b) for a, b in PAIRS if a not in ("fig04", "fig14", "fig20"
 
 
 @pytest.fixture(scope="module")
-def metrics():
-    scenarios = {n: v for n, v in load_scenarios().items() if n.startswith("fig")}
-    outcomes = run_matrix(scenarios, workers=2)
+def metrics(reference_matrix_runs):
+    outcomes = {n: o for n, o in reference_matrix_runs.items() if n.startswith("fig")}
     assert all(o.results is not None for o in outcomes.values()), {n: o.error for n, o in outcomes.items()}
     return {n: run_metrics(o.results) for n, o in outcomes.items()}
 
@@ -100,8 +98,8 @@ def test_ekf_handles_the_initial_offset_better(metrics, lin, ekf):
 @pytest.mark.xfail(reason="FW-LQG with the Figure 6 basic weights (F1 low-pass corner 0.01 rad/s) hardly moves the "
                           "wing (max|beta| ~1 deg) and hits the floor at t = 10-25 s; see docs/report.md", strict=False)
 @pytest.mark.parametrize("name", ["fw_line", "fw_parabola", "fw_sinusoid"])
-def test_fw_lqg_design_follows_the_floor(name):
-    outcome = run_matrix({name: load_scenarios()[name]}, workers=1)[name]
+def test_fw_lqg_design_follows_the_floor(name, reference_matrix_runs):
+    outcome = reference_matrix_runs[name]
     assert outcome.results is not None and outcome.stopped is None, outcome.stopped or outcome.error
     m = run_metrics(outcome.results)
     assert m["min_altitude"] > 0.0 and math.isfinite(m["convergence_time"])

@@ -52,9 +52,12 @@ def test_opt_files_follow_the_cross_check_layout():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", WITH_REFERENCE)
-def test_reference_run_matches_stored_trajectory(name):
-    opts, ref, results = _run(name)
-    assert reference_mismatch(results, ref, opts["RelTol"]) == []
+def test_reference_run_matches_stored_trajectory(name, reference_matrix_runs):
+    opts, ref = read_reference(REFERENCE_DIRECTORY, name)
+    assert (opts["StopTime"], opts["StepSize"]) == (100.0, 0.05)  # the settings of the shared matrix run
+    outcome = reference_matrix_runs[name]
+    assert outcome.results is not None, outcome.error
+    assert reference_mismatch(outcome.results, ref, opts["RelTol"]) == []
 
 
 @pytest.mark.parametrize("name", [n for n in COSIM_SUBSET if n in WITH_REFERENCE])
