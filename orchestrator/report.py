@@ -615,6 +615,15 @@ def metrics_csv(metrics: dict) -> str:
     return buf.getvalue()
 
 
+def _select(scenarios: dict, only) -> dict:
+    if not only:
+        return scenarios
+    unknown = sorted(set(only) - set(scenarios))
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(scenarios)}")
+    return {n: scenarios[n] for n in scenarios if n in only}
+
+
 def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIRECTORY,
                  stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
                  cosim: bool = False, band: float = DEFAULT_BAND, only: list | None = None,
@@ -622,12 +631,7 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
                  ssp_path: str = DEFAULT_SSP) -> dict:
     """Run the matrix and write ``output/index.md``, ``metrics.csv``, ``figures/``; returns a summary."""
     t0 = _time.perf_counter()
-    scenarios = load_scenarios(scenario_dir)
-    if only:
-        unknown = sorted(set(only) - set(scenarios))
-        if unknown:
-            raise ValueError(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(scenarios)}")
-        scenarios = {n: scenarios[n] for n in scenarios if n in only}
+    scenarios = _select(load_scenarios(scenario_dir), only)
     figure_dir = os.path.join(output, "figures") if figures else None
     to_run = dict(scenarios)
     if diagnose:
@@ -709,7 +713,8 @@ def reference_mismatch(results: dict, reference: dict, reltol: float) -> list[st
     run = downsample(results, interval, [c for c in reference if c != "time"])
     bad = []
     if run["time"].shape != reference["time"].shape or not np.allclose(run["time"], reference["time"], atol=1e-9):
-        return ["time grid differs"]
+        return [f"time grid differs: {run['time'].size} rows to t={run['time'][-1]:g} s, reference "
+                f"{reference['time'].size} rows to t={reference['time'][-1]:g} s"]
     for c, ref in reference.items():
         tol = reltol * (1.0 + float(np.max(np.abs(ref))))
         err = np.abs(run[c] - ref)
@@ -723,9 +728,7 @@ def regenerate_references(directory: str = REFERENCE_DIRECTORY, scenario_dir: st
                           stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
                           only: list | None = None) -> list[str]:
     """Rewrite the stored references from the in-process reference run; returns the scenario names written."""
-    scenarios = load_scenarios(scenario_dir)
-    if only:
-        scenarios = {n: v for n, v in scenarios.items() if n in only}
+    scenarios = _select(load_scenarios(scenario_dir), only)
     outcomes = run_matrix(scenarios, stop_time, step, workers)
     written = []
     for name, o in outcomes.items():
