@@ -74,39 +74,71 @@ class FmuInstance:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
-def run_fmpy_loop(fmus: dict, plant_values: dict, estimator_values: dict, controller_values: dict,
-                  stop_time: float, step: float) -> dict:
-    """Gauss-Seidel closed loop of the three FMUs; returns arrays named like ``run_reference``."""
-    plant = FmuInstance(fmus["plant"], "plant", plant_values)
-    estimator = FmuInstance(fmus["estimator"], "estimator", estimator_values)
-    controller = FmuInstance(fmus["controller"], "controller", controller_values)
-    plant_names = ("x_c", "z_c", "floor_z", "altitude", "altitude_error", "altitude_deviation", "u", "w", "q",
-                   "theta_c", "theta", "theta_star", "f")
-    estimator_names = ESTIMATE_NAMES + ("f_hat",)
-    rows = []
+#: The closed loop's connections (source, output, sink, input), docs/CONTRIBUTING-HELPERS.md.
+CONNECTIONS = (
+    ("plant", "altitude_deviation", "estimator", "altitude_deviation"),
+    ("plant", "altitude_deviation", "controller", "altitude_deviation"),
+    ("plant", "altitude_valid", "estimator", "altitude_valid"),
+    ("plant", "altitude_valid", "controller", "altitude_valid"),
+    ("plant", "u", "controller", "u"),
+    ("controller", "beta", "plant", "beta"),
+    ("controller", "beta", "estimator", "beta"),
+    ("controller", "nu", "plant", "nu"),
+) + tuple(("estimator", name, "controller", name) for name in ESTIMATE_NAMES)
 
-    def record(t):
-        row = dict(zip(plant_names, plant.get(*plant_names)))
-        row.update(zip(estimator_names, estimator.get(*estimator_names)))
-        row["beta"], row["nu"] = controller.get("beta", "nu")
-        rows.append([t] + [row[name] for name in SIGNAL_NAMES])
+ORDER = ("plant", "estimator", "controller")
+PLANT_OUTPUTS = ("x_c", "z_c", "floor_z", "altitude", "altitude_error", "altitude_deviation", "u", "w", "q",
+                 "theta_c", "theta", "theta_star", "f")
 
-    try:
-        record(0.0)
-        for k in range(step_count(stop_time, step)):
-            t = k * step
-            beta, nu = controller.get("beta", "nu")
-            plant.set(beta=beta, nu=nu)
-            plant.fmu.doStep(t, step)
-            deviation, u = plant.get("altitude_deviation", "u")
-            estimator.set(altitude_deviation=deviation, beta=beta)
-            estimator.fmu.doStep(t, step)
-            estimates = estimator.get(*ESTIMATE_NAMES)
-            controller.set(altitude_deviation=deviation, u=u, **dict(zip(ESTIMATE_NAMES, estimates)))
-            controller.fmu.doStep(t, step)
-            record((k + 1) * step)
-    finally:
-        for instance in (plant, estimator, controller):
-            instance.close()
+
+def _transfer(instances: dict, sink: str) -> None:
+    for source, output, target, name in CONNECTIONS:
+        if target == sink:
+            instances[sink].set(**{name: instances[source].get(output)[0]})
+
+
+def record_row(instances: dict, t: float) -> list:
+    """One row in ``run_reference`` column order (time first)."""
+    row = dict(zip(PLANT_OUTPUTS, instances["plant"].get(*PLANT_OUTPUTS)))
+    names = ESTIMATE_NAMES + ("f_hat",)
+    row.update(zip(names, instances["estimator"].get(*names)))
+    row["beta"], row["nu"] = instances["controller"].get("beta", "nu")
+    return [t] + [row[name] for name in SIGNAL_NAMES]
+
+
+def as_columns(rows: list) -> dict:
     data = np.array(rows)
     return {name: data[:, i] for i, name in enumerate(("time",) + SIGNAL_NAMES)}
+
+
+def run_fmpy_loop(fmus: dict, plant_values: dict, estimator_values: dict, controller_values: dict,
+                  stop_time: float, step: float, algorithm: str = "gauss-seidel") -> dict:
+    """Closed loop of the three FMUs; returns arrays named like ``run_reference``.
+
+    ``gauss-seidel``: the project master's order, each FMU reads the newest
+    outputs before its step.  ``jacobi``: every FMU steps with the outputs of
+    the previous communication point (what libcosim's fixed-step algorithm
+    and ecos do), one extra step of delay per connection.
+    """
+    values = {"plant": plant_values, "estimator": estimator_values, "controller": controller_values}
+    instances = {}
+    try:
+        for name in ORDER:
+            instances[name] = FmuInstance(fmus[name], name, values[name])
+        rows = [record_row(instances, 0.0)]
+        for k in range(step_count(stop_time, step)):
+            t = k * step
+            if algorithm == "jacobi":
+                for name in ORDER:
+                    _transfer(instances, name)
+                for name in ORDER:
+                    instances[name].fmu.doStep(t, step)
+            else:
+                for name in ORDER:
+                    _transfer(instances, name)
+                    instances[name].fmu.doStep(t, step)
+            rows.append(record_row(instances, (k + 1) * step))
+    finally:
+        for instance in instances.values():
+            instance.close()
+    return as_columns(rows)
