@@ -483,16 +483,28 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
             bar.update(chunk)
 
 
-def _run_monolithic(values: dict, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
+def _start_monolithic(values: dict, settings: RunSettings):
+    """The reference loop's row generator and its first row (t = 0): building the components happens here,
+    before any output file exists, so a parameter the library refuses writes nothing."""
     from auv_cosim.closed_loop import iterate_reference
+
+    try:
+        rows = iterate_reference(values["plant"], values["estimator"], values["controller"],
+                                 settings.stop_time, settings.step_size)
+        return rows, next(rows)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
     from auv_cosim.faults import RunStopped
 
     n, every = settings.n_steps, settings.record_every
     chunk = max(1, n // 200)
+    k = 0
+    row = first
     try:
-        rows = iterate_reference(values["plant"], values["estimator"], values["controller"],
-                                 settings.stop_time, settings.step_size)
-        for k, row in enumerate(rows):
+        while True:
             if interrupt.raised:
                 raise KeyboardInterrupt
             # The reference stamps (k + 1) * step as well; recompute to be sure of t_k = k h.
@@ -502,10 +514,29 @@ def _run_monolithic(values: dict, settings: RunSettings, recorder, bar, interrup
                 recorder.write(row)
             if bar is not None and k and k % chunk == 0:
                 bar.update(chunk)
+            row = next(rows, None)
+            if row is None:
+                break
+            k += 1
     except RunStopped as exc:
         raise _stopped_error(exc) from None
     except ValueError as exc:
         raise UserError(str(exc)) from None
+
+
+def _quiet_numerics():
+    """No numpy RuntimeWarnings on stderr during a run: overflow on the way to a NaN is reported once,
+    by the divergence check, as one line naming the signal."""
+    import contextlib
+    import warnings
+
+    import numpy as np
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"))
+    stack.enter_context(warnings.catch_warnings())
+    warnings.simplefilter("ignore", RuntimeWarning)
+    return stack
 
 
 def _schema_types() -> dict:
@@ -574,24 +605,32 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
                     interrupt.check()  # a Ctrl-C during initialisation is an interrupt, not an FMU error
                     raise
                 interrupt.check()
+            else:
+                rows, first = _start_monolithic(values, settings)
             if output_file:
                 path = output_file.replace("{scenario}", scenario_name or "default")
                 recorder = CsvRecorder(path, COLUMNS)
             else:
                 recorder = MemoryRecorder(COLUMNS)
             bar = _progress_bar(settings.n_steps, progress)
+            quiet = _quiet_numerics()
+            quiet.__enter__()
             try:
                 if fmus is not None:
                     _cosimulate(fmus, settings, recorder, bar, interrupt)
                 else:
-                    _run_monolithic(values, settings, recorder, bar, interrupt)
+                    _run_monolithic(rows, first, settings, recorder, bar, interrupt)
             except BaseException as exc:
+                if not recorder.rows:
+                    recorder.discard()
+                    raise
                 kept = recorder.abort()
                 if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
                     note = f"{len(recorder.rows)} rows up to t={recorder.rows[-1][0]:g} s kept in {kept}"
                     exc.args = (f"{exc} ({note})" if isinstance(exc, UserError) else note,)
                 raise
             finally:
+                quiet.__exit__(None, None, None)
                 if bar is not None:
                     bar.close()
             written = recorder.finish()

@@ -65,11 +65,13 @@ def plot_run(results: dict, path: str, title: str = "") -> str:
     if title:
         fig.suptitle(title)
     directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
     tmp = path + ".tmp"
     try:
+        os.makedirs(directory, exist_ok=True)
         fig.savefig(tmp, format=fmt, dpi=110)
         os.replace(tmp, path)
+    except OSError as exc:
+        raise UserError(f"cannot write the plot {path}: {exc.strerror or exc}") from None
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

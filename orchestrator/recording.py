@@ -16,6 +16,8 @@ from __future__ import annotations
 import os
 import time
 
+from .errors import UserError
+
 PARTIAL_SUFFIX = ".partial"
 
 
@@ -34,10 +36,15 @@ class CsvRecorder:
         self.path = path
         self.partial_path = path + PARTIAL_SUFFIX
         directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
         self.columns = tuple(columns)
         self.rows: list = []
-        self._file = open(self.partial_path, "w", newline="", encoding="utf-8")
+        try:
+            os.makedirs(directory, exist_ok=True)
+            if os.path.isdir(path):
+                raise IsADirectoryError(f"{path} is a directory")
+            self._file = open(self.partial_path, "w", newline="", encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"cannot write the output file {path}: {exc.strerror or exc}") from None
         self._file.write(",".join(self.columns) + "\n")
         self._flush_interval = flush_interval_s
         self._last_flush = time.monotonic()
