@@ -227,11 +227,14 @@ def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float
 
 
 def _propeller_input_terms(p: VehicleParams, nu: float) -> tuple:
-    """Everything of Eq. (7) that depends on the parameters and nu only (held over an RK4 step)."""
-    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
-    abs_nu = abs(nu)
+    """Everything of Eq. (7) that depends on the parameters and nu only (held over an RK4 step).
+
+    None for nu = 0: the propeller at rest gives no force (J_p is undefined there).
+    """
     if nu == 0.0:
         return None
+    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
+    abs_nu = abs(nu)
     return (1.0 / (abs_nu * d), rho_d4 * abs_nu * nu, rho_d3_cn * abs_nu, rho_d5 * abs_nu * nu,
             t0, t1, t2, t3, q0, q1, q2, q3)
 
