@@ -240,14 +240,15 @@ class StateEstimator:
             prior = filt.Phi @ self.x_hat + filt.Gamma * beta
         else:
             prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
+        # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.
         if self.mode == "full_ekf":
             p_prior = self._full_ekf_prior(filt, beta, h)
-            s = p_prior[3, 3] + filt.R_d
+            s = float(p_prior[3, 3]) + filt.R_d
         elif self._p_missed is None:
             p_prior, s = None, filt.S
         else:
             p_prior = filt.Phi @ self._p_missed @ filt.Phi.T + filt.Q_d
-            s = p_prior[3, 3] + filt.R_d
+            s = float(p_prior[3, 3]) + filt.R_d
 
         accept = False
         if not valid:
@@ -255,10 +256,10 @@ class StateEstimator:
             self.innovation = 0.0
             self.normalised_innovation = 0.0
         else:
-            self.innovation = y - prior[3]
-            self.normalised_innovation = self.innovation / math.sqrt(s)
-            e2 = self.innovation * self.innovation
-            if self.gate > 0.0 and e2 > self.gate * s and self.consecutive_rejections < self.max_consecutive_rejections:
+            e = y - float(prior[3])
+            self.innovation = e
+            self.normalised_innovation = e / math.sqrt(s)
+            if self.gate > 0.0 and e * e > self.gate * s and self.consecutive_rejections < self.max_consecutive_rejections:
                 self.rejected_count += 1
                 self.consecutive_rejections += 1
             else:
@@ -271,7 +272,7 @@ class StateEstimator:
             else:
                 gain = filt.L
                 self._p_missed = None
-            self.x_hat = prior + gain * self.innovation
+            self.x_hat = prior + gain * e
         else:
             if self.mode == "full_ekf":
                 self.P = 0.5 * (p_prior + p_prior.T)
