@@ -37,6 +37,16 @@ def test_cosimulation_equals_monolithic_and_reference_to_1e9_on_every_signal(pac
     assert _max_diff(cosim, reference) <= 1e-9
     # The run is not trivial: the headline transient is there (paper Fig. 7(b): about 1.5 m).
     assert 0.5 < np.max(np.abs(cosim["altitude_error"])) < 3.0
+    # No needless delay: the beta recorded at t_k is K x_hat(t_k) of the *same* instant (Eq. 20), i.e. the
+    # controller stepped after the estimator within the step; K from the design library, not from the FMU.
+    from auv_cosim.lqg import DesignParams, lqg_ltr_design
+    from auv_cosim.vehicle import VehicleParams
+
+    K = lqg_ltr_design(VehicleParams(), DesignParams()).K.ravel()  # fig07's design values are the defaults
+    x_hat = np.column_stack([cosim[c] for c in ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")])
+    beta = np.clip(x_hat @ K, -np.radians(90.0), np.radians(90.0))
+    assert np.max(np.abs(cosim["beta"][1:] - beta[1:])) < 1e-12
+    assert np.max(np.abs(cosim["beta"][2:] - beta[1:-1])) > 1e-3  # a one-step-late beta would not match
 
 
 @pytest.mark.slow
