@@ -1,10 +1,13 @@
 """Altimeter faults in the plant, the run-stopping checks and the fault scenarios (docs/faults.md)."""
 
+import functools
 import math
 import re
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from auv_cosim.closed_loop import SIGNAL_NAMES, iterate_reference, run_reference
 from auv_cosim.faults import (
@@ -247,3 +250,31 @@ def test_outlier_scenario_rejects_every_spike_and_diverges_without_the_gate():
         return
     assert np.abs(ungated["altitude_error"]).max() > np.abs(gated["altitude_error"]).max() + 0.5
 
+
+
+# -- property: faults touch the measurement only ---------------------------------------------------
+
+@settings(max_examples=25, deadline=None)
+@given(period=st.sampled_from([0.0, 0.05, 0.1, 0.15, 0.3]), rate=st.floats(0.0, 2.0),
+       mean=st.floats(0.05, 1.0), start=st.floats(0.0, 1.0), duration=st.floats(0.0, 1.0),
+       probability=st.floats(0.0, 0.5), magnitude=st.floats(0.0, 20.0), seed=st.integers(0, 2**31))
+def test_faults_change_the_measurement_only_and_hold_it_when_invalid(period, rate, mean, start, duration,
+                                                                      probability, magnitude, seed):
+    faults = {"altimeter_sample_period": period, "dropout_rate": rate, "dropout_mean_duration": mean,
+              "dropout_start": start, "dropout_duration": duration, "outlier_probability": probability,
+              "outlier_magnitude": magnitude, "fault_seed": seed}
+    clean = _clean_run()
+    rows = _drive(make_plant(faults), 30)
+    np.testing.assert_array_equal(rows[:, 3], clean[:, 3])  # same true altitude: the vehicle never sees faults
+    valid = rows[:, 1] == 1.0
+    measured = rows[:, 2]
+    # Invalid points repeat the previous measurement; valid ones are the truth or the truth +- magnitude.
+    held = ~valid[1:]
+    np.testing.assert_array_equal(measured[1:][held], measured[:-1][held])
+    offsets = np.abs(measured[valid] - rows[valid, 3])
+    assert np.all((offsets < 1e-9) | (np.abs(offsets - magnitude) < 1e-9))
+
+
+@functools.lru_cache(maxsize=1)
+def _clean_run():
+    return _drive(make_plant({}), 30)
