@@ -250,6 +250,11 @@ class ComponentSlave(Fmi2Slave):
             self.model = self.build(self.lib, self.parameters)
             self.values.update(self.read_outputs(self.model))
             self.failure = None
+        except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
+            self.model = None
+            self.failure = (f"{self.instance_name}: cannot build the {self.component}: {exc} "
+                            "(the Python that runs this FMU needs numpy, scipy and control)")
+            self._error(self.failure)
         except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
             self.model = None
             self.failure = f"{self.instance_name}: invalid parameter: {exc}"
