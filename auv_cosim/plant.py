@@ -100,7 +100,8 @@ class Plant:
     Output attributes after construction and after each step: ``u, w, q,
     x_c, z_c, theta_c`` (true state), ``altitude`` (true y, m),
     ``altitude_deviation`` (measured y - y_d, what the controller sees; held
-    from the last valid return when there is no new one), ``altitude_valid``
+    from the last valid return when there is no new one, 0 before the first
+    valid return), ``altitude_valid``
     (1.0: a new valid return at this point, 0.0: none), ``theta``
     (= theta_c - theta*), ``theta_star``, ``f``, ``floor_z``.
     """
