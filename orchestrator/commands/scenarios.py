@@ -13,7 +13,7 @@ def register(subparsers) -> None:
                               description=__doc__)
     p.add_argument("path", nargs="?", default=None, metavar="SSP",
                    help=".ssp archive, extracted SSP, or source directory such as ssp/ "
-                        "(default build/system.ssp if it exists, else ssp/)")
+                        "(default build/system.ssp if it exists, else the repository's ssp/)")
     p.set_defaults(func=run)
 
 
@@ -22,7 +22,9 @@ def load(path: str | None) -> tuple[str, dict, str | None]:
     from ..ssp_files import SSD_NAME, open_ssp, read_ssd, scenarios_in, scenarios_in_directory
 
     if path is None:
-        path = "build/system.ssp" if os.path.isfile("build/system.ssp") else "ssp"
+        from auv_cosim.scenarios import DEFAULT_DIRECTORY
+
+        path = "build/system.ssp" if os.path.isfile("build/system.ssp") else os.path.dirname(DEFAULT_DIRECTORY)
     source_dir = os.path.isdir(path) and (os.path.isdir(os.path.join(path, "scenarios"))
                                           or not os.path.isfile(os.path.join(path, SSD_NAME)))
     if source_dir:  # ssp/ (SSD source + scenarios/) or a plain directory of SSV files
