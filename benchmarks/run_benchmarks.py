@@ -306,7 +306,10 @@ def bench_fmpy(cfg) -> dict:
 def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)  # its debug log (every FMI call) would flood the report
 
     from auv_cosim.closed_loop import SIGNAL_NAMES
     from orchestrator.master import SIGNAL_SOURCES
@@ -440,11 +443,23 @@ def bench_breakdown(cfg) -> dict:
             "note": "instrumented run: each of the ~20 timed calls per step adds ~0.3 us"}
 
 
+def _status_kB(field: str) -> int:
+    """A ``/proc/self/status`` field in kB (VmRSS: now, VmHWM: peak of this process image)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise KeyError(field)
+
+
 def _memory_child(args) -> None:
-    """Child process: one run streamed to a CSV; prints peak RSS (kB) before and after the loop."""
+    """Child process: one run streamed to a CSV; prints its RSS before the run and its peak (kB).
+
+    VmHWM (not getrusage's ru_maxrss, which Linux carries over fork/exec from
+    the parent) is the peak of this process alone.
+    """
     from orchestrator.master import run_ssp
 
-    baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    baseline = _status_kB("VmRSS")
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.csv")
         started = time.perf_counter()
@@ -452,9 +467,9 @@ def _memory_child(args) -> None:
                     output_file=out, monolithic=args.engine == "monolithic", progress=False)
         wall = time.perf_counter() - started
         size = os.path.getsize(out)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    peak = _status_kB("VmHWM")
     print(json.dumps({"steps": len(r["time"]) - 1, "baseline_rss_kB": baseline, "peak_rss_kB": peak, "wall_s": wall,
-                      "csv_bytes": size}))
+                      "csv_bytes": size, "ru_maxrss_kB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 
 
 def bench_memory(cfg) -> dict:
@@ -490,7 +505,10 @@ def bench_sweep(cfg) -> dict:
 
             frame = pd.read_parquet(table)
             out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
-                          "sum_run_wall_s": float(frame["wall_time_s"].sum()), "command": " ".join(cmd[1:])}
+                          "sum_run_wall_s": float(frame["wall_time_s"].sum()),
+                          "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
+                          "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
+                          "command": " ".join(cmd[1:])}
     out["speedup"] = out["serial"]["wall_s"] / out["2 workers"]["wall_s"]
     out["engine"] = "monolithic" if cfg.sweep_monolithic else "cosim"
     return out
@@ -617,14 +635,21 @@ def print_report(cfg, results: dict, errors: dict) -> None:
           f"{1e6 * b['crossing_median_s_per_call']:.1f} us")
         p("")
     if "memory" in results:
-        p("memory (each run in its own subprocess, CSV streamed to disk, peak RSS from getrusage):")
+        p("memory (each run in its own subprocess via run_ssp(output_file=...), CSV streamed to disk;")
+        p("peak = VmHWM of the child, 'before' = its VmRSS after the imports, before run_ssp):")
         for label, r in results["memory"].items():
             if "error" in r:
                 p(f"  {label:<22} error: {r['error']}")
             else:
-                p(f"  {label:<22}{r['steps']:>7} steps  peak RSS {r['peak_rss_kB'] / 1024:7.1f} MB  "
+                p(f"  {label:<18}{r['steps']:>7} steps  peak RSS {r['peak_rss_kB'] / 1024:7.1f} MB  "
                   f"(before the run {r['baseline_rss_kB'] / 1024:6.1f} MB)  CSV {r['csv_bytes'] / 1e6:6.1f} MB  "
                   f"{r['wall_s']:6.1f} s")
+        for engine in ("cosim", "monolithic"):
+            short, long = (results["memory"].get(f"{engine} {t:g} s", {}) for t in
+                           (cfg.stop_time, cfg.memory_stop_time))
+            if "peak_rss_kB" in short and "peak_rss_kB" in long:
+                p(f"  {engine}: {cfg.memory_stop_time:g} s run peaks {(long['peak_rss_kB'] - short['peak_rss_kB']) / 1024:+.1f}"
+                  f" MB over the {cfg.stop_time:g} s run")
         p("")
     if "sweep" in results:
         s = results["sweep"]
@@ -632,8 +657,14 @@ def print_report(cfg, results: dict, errors: dict) -> None:
           f"end-to-end CLI wall time")
         for label in ("serial", "2 workers"):
             r = s[label]
-            p(f"  {label:<10} {r['wall_s']:7.1f} s  ({r['ok']}/{r['runs']} ok, sum of run times {r['sum_run_wall_s']:.1f} s)")
-        p(f"  speed-up 2 workers vs serial: {s['speedup']:.2f}x (target >= 1.7x: {'met' if s['speedup'] >= 1.7 else 'NOT met'})")
+            workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
+            p(f"  {label:<10} {r['wall_s']:7.1f} s wall  ({r['ok']}/{r['runs']} ok; runs: {r['sum_run_wall_s']:.1f} s wall, "
+              f"{r['sum_run_cpu_s']:.1f} s CPU; CPU per process: {workers} s)")
+        p(f"  speed-up 2 workers vs serial (wall): {s['speedup']:.2f}x (target >= 1.7x: "
+          f"{'met' if s['speedup'] >= 1.7 else 'NOT met'})")
+        balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
+        p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free cores,"
+          f" before cluster start-up; not a wall-time measurement)")
         p(f"  command: auv-cosim {s['2 workers']['command'].split('cli ', 1)[-1]}")
         p("")
     for part, message in errors.items():

@@ -345,7 +345,7 @@ def _ssp_directory(ssp_path: str) -> str:
 
 def run_one(spec: RunSpec) -> dict:
     """Execute one run; returns its table row.  Never raises: a failure is a row with ``error``."""
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     row = {"run_id": spec.run_id, "scenario": spec.scenario, "engine": "monolithic" if spec.monolithic else "cosim",
            "stop_time": spec.stop_time, "step": spec.step, "sample": spec.sample,
            "parameters": json.dumps(spec.overrides, sort_keys=True), "pid": os.getpid()}
@@ -359,6 +359,7 @@ def run_one(spec: RunSpec) -> dict:
     except Exception as exc:  # noqa: BLE001 - a failing run is data, the sweep goes on
         row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}"
     row["wall_time_s"] = time.perf_counter() - started
+    row["cpu_time_s"] = time.process_time() - cpu_started  # the work, whatever else shares the machine
     row["finished_at"] = time.time()
     return row
 
@@ -577,7 +578,7 @@ def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_
 
 def _is_metric(frame, column: str) -> bool:
     return (not column.startswith("param:") and column not in ("run_id", "sample", "stop_time", "step", "pid",
-                                                                 "wall_time_s", "finished_at")
+                                                                 "wall_time_s", "cpu_time_s", "finished_at")
             and frame[column].dtype.kind == "f")
 
 
