@@ -142,12 +142,12 @@ def _rewrite_member(fmu: Path, member: str, transform) -> None:
         raise
 
 
-def _stage(component: str, staging: Path) -> Path:
-    """Copy the script, the adapter, the library, requirements and start values into ``staging``."""
+def _stage(component: str, staging: Path, library_dir: Path) -> Path:
+    """Copy the script, the adapter, the library and the requirements into ``staging``."""
     script = FMU_SCRIPTS[component]
     shutil.copy2(script, staging / script.name)
     shutil.copy2(ADAPTER_FILE, staging / ADAPTER_FILE.name)
-    shutil.copytree(Path(auv_cosim.__file__).parent, staging / "auv_cosim",
+    shutil.copytree(library_dir, staging / "auv_cosim",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     (staging / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n")
     from auv_fmu_adapter import LIBRARY_DIGEST_FILE, library_digest
@@ -156,8 +156,11 @@ def _stage(component: str, staging: Path) -> Path:
     return staging / script.name
 
 
-def build_fmu(component: str, out_dir: Path) -> Path:
-    """Build ``out_dir/<component>.fmu``; returns its path."""
+def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) -> Path:
+    """Build ``out_dir/<component>.fmu``; returns its path.
+
+    ``library_dir``: the auv_cosim package directory to bundle (default: the imported one).
+    """
     from pythonfmu.builder import FmuBuilder
 
     out_dir = Path(out_dir)
@@ -170,7 +173,7 @@ def build_fmu(component: str, out_dir: Path) -> Path:
         staging.mkdir()
         sys.path.insert(0, str(staging))
         try:
-            script = _stage(component, staging)
+            script = _stage(component, staging, Path(library_dir or Path(auv_cosim.__file__).parent))
             importlib.invalidate_caches()
             importlib.import_module(script.stem)
             slave_class = _slave_class(script.stem)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -136,3 +137,41 @@ def test_non_finite_input_is_refused_not_fatal(built_fmus):
         assert controller.fmu.getInteger([controller.vr("fmi_status")]) == [0]
     finally:
         controller.close()
+
+
+def test_two_fmus_bundling_different_library_versions_each_run_their_own(built_fmus, tmp_path):
+    """All pythonfmu FMUs share the host's interpreter; each still imports its own bundled auv_cosim.
+
+    A plant.fmu built from a modified library (default y_d = 12 m instead of
+    10 m) and the regular one run side by side in this process, each with its
+    own library version, and the host's own ``auv_cosim`` is left alone.
+    """
+    import auv_cosim
+    from orchestrator.fmu_build import build_fmu
+
+    library = tmp_path / "auv_cosim"
+    shutil.copytree(Path(auv_cosim.__file__).parent, library, ignore=shutil.ignore_patterns("__pycache__"))
+    plant_source = library / "plant.py"
+    text = plant_source.read_text()
+    assert 'y_d: float = _c(10.0,' in text
+    plant_source.write_text(text.replace('y_d: float = _c(10.0,', 'y_d: float = _c(12.0,'))
+    variant = build_fmu("plant", tmp_path / "variant", library_dir=library)
+    regular = FmuInstance(built_fmus["plant"], "regular_plant")
+    modified = FmuInstance(variant, "variant_plant")
+    try:
+        assert regular.get("altitude") == [pytest.approx(10.0)]
+        assert modified.get("altitude") == [pytest.approx(12.0)]
+        for instance in (regular, modified):
+            instance.fmu.doStep(0.0, 0.05)
+    finally:
+        regular.close()
+        modified.close()
+    digests = set()
+    for fmu in (built_fmus["plant"], variant):
+        with zipfile.ZipFile(fmu) as archive:
+            digests.add(archive.read("resources/auv_cosim.sha256").decode().strip()[:16])
+    assert len(digests) == 2
+    assert all(f"auv_cosim_{d}" in sys.modules for d in digests)
+    from auv_cosim.plant import PlantConfig
+
+    assert PlantConfig().y_d == 10.0  # the host's library is untouched
