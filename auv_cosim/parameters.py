@@ -44,7 +44,9 @@ CONTROLLER_SCHEMA = (
     + DESIGN_SCHEMA
     + _schema(SpeedLoopParams)
     + _schema(FrequencyWeights)
-    + VEHICLE_SCHEMA
+    # The controller's beta_max above is its saturation; the vehicle's actuator
+    # limit of the same name belongs to the plant only.
+    + [entry for entry in VEHICLE_SCHEMA if entry[0] != "beta_max"]
     + _schema(GatingParams)
 )
 
