@@ -326,6 +326,30 @@ def test_libcosim_and_fmpy_ssp_differ_from_the_system_fmu_only_by_their_stepping
     assert 1e-3 < gap_demo < 0.15, gap_demo  # measured 0.070 m
 
 
+@pytest.mark.slow
+def test_libcosim_also_runs_it_as_one_fmu(system_ssp):
+    """The file as an FMU in a second importer: libcosim, from its own worker thread, 0.1 s steps."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    from orchestrator.master import run_ssp
+
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_step_size(step_size=100_000_000)  # ns
+    index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(system_ssp), instance_name="system"))
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    execution.simulate_until(10_000_000_000)
+    names = ("altitude", "x_c", "beta", "w_hat", "f_hat")
+    got = observer.last_real_values(index, [refs[n] for n in names])
+    del execution
+    master = run_ssp(str(system_ssp), stop_time=10.0)
+    assert np.allclose(got, [master[n][-1] for n in names], rtol=0, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------------------- build verb
 
 @pytest.mark.slow

@@ -63,6 +63,7 @@ class AuvSystem(Fmi2Slave):
         self._run = None
         self._view = None
         self._failure = None
+        self._fixed = None  # parameter values once initialised
         self._outputs = {name: 0.0 for name, _u, _d in SIGNALS}
         self.register_variable(
             Integer(STATUS_VARIABLE, causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
@@ -85,6 +86,8 @@ class AuvSystem(Fmi2Slave):
 
     # -- parameters -----------------------------------------------------------------------------
     def _parameter(self, name):
+        if self._fixed is not None:  # after initialisation: the values of the run (importers poll them)
+            return self._fixed[name]
         if name in self._overrides:
             return self._overrides[name]
         if name in ("scenario", "step_size"):
@@ -101,7 +104,7 @@ class AuvSystem(Fmi2Slave):
         return effective_value(name, self._scenario_cache[1], self._overrides)
 
     def _set_parameter(self, name, value):
-        if self._run is not None:
+        if self._fixed is not None:
             self._error(f"parameter {name} is fixed: it cannot change after initialisation")
             return
         self.fmi_status = STATUS_OK
@@ -122,6 +125,7 @@ class AuvSystem(Fmi2Slave):
                 raise ValueError(f"parameter step_size={step!r} must be a finite number > 0 s")
             self._view = ssp_view(self.resources)
             self._run = InnerRun(self._view, self._parameter("scenario"), start_values(self._overrides), step)
+            self._fixed = {p.name: self._parameter(p.name) for p in system_parameters()}
             self._read_outputs()
         except Exception as exc:  # noqa: BLE001 - must not escape: pythonfmu would report fmi2Fatal
             self._close()

@@ -20,6 +20,7 @@ applies them as start values.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 from auv_cosim.parameters import SCHEMAS
@@ -59,6 +60,7 @@ class SystemParameter:
     description: str
 
 
+@functools.lru_cache(maxsize=None)
 def _schema_entry(qualified: str):
     component, _, name = qualified.partition(".")
     for entry in SCHEMAS[component]:
@@ -67,7 +69,8 @@ def _schema_entry(qualified: str):
     raise KeyError(qualified)
 
 
-def system_parameters() -> list[SystemParameter]:
+@functools.lru_cache(maxsize=1)
+def system_parameters() -> tuple[SystemParameter, ...]:
     """All parameters of the system FMU, in declaration order (no duplicate names)."""
     out = [
         SystemParameter("scenario", str, DEFAULT_SCENARIO, "",
@@ -88,7 +91,7 @@ def system_parameters() -> list[SystemParameter]:
             seen.add(qualified)
             out.append(SystemParameter(qualified, typ, default, unit,
                                        f"{description} (default: the scenario's value)"))
-    return out
+    return tuple(out)
 
 
 def start_values(overrides: dict) -> dict:
