@@ -5,7 +5,10 @@ module ``auv_fmu_adapter`` (fmus/common), its own uniquely named script
 (``auv_<component>_fmu.py``), a ``requirements.txt`` and the start values of its
 outputs at default parameters.  After pythonfmu has written the archive, the
 model description is completed with what pythonfmu 0.7.0 cannot express: a
-``unit`` on every Real variable and the matching ``UnitDefinitions``.
+``unit`` on every Real variable and the matching ``UnitDefinitions``; and the
+native status shim of ``orchestrator/system_fmu/status_shim.py`` goes in front
+of pythonfmu's linux64 library so that a refused call returns fmi2Error (needs
+a C compiler, ``$CC`` or ``cc``).
 """
 
 from __future__ import annotations
@@ -194,6 +197,10 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
             )
             units = variable_units(slave_class, lib)
             _rewrite_member(tmp_fmu, "modelDescription.xml", lambda xml: add_units(xml, units))
+            # pythonfmu cannot return fmi2Error; the shim maps the adapter's fmi_status = 3 to it.
+            from orchestrator.system_fmu.status_shim import install_status_shim
+
+            install_status_shim(tmp_fmu, slave_class.__name__)
             fd, tmp_dest = tempfile.mkstemp(suffix=".fmu", dir=out_dir)
             os.close(fd)
             shutil.copyfile(tmp_fmu, tmp_dest)
@@ -210,5 +217,13 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
 
 
 def build_fmus(out_dir: Path) -> dict[str, Path]:
-    """Build plant.fmu, estimator.fmu and controller.fmu into ``out_dir``; returns {component: path}."""
-    return {component: build_fmu(component, Path(out_dir)) for component in FMU_SCRIPTS}
+    """Build plant.fmu, estimator.fmu and controller.fmu into ``out_dir``; returns {component: path}.
+
+    The library is copied once and the three FMUs bundle that one snapshot, so
+    they carry the very same code even if the working tree changes meanwhile.
+    """
+    with tempfile.TemporaryDirectory(prefix="auv_cosim_snapshot_") as tmp:
+        snapshot = Path(tmp) / "auv_cosim"
+        shutil.copytree(Path(auv_cosim.__file__).parent, snapshot,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        return {component: build_fmu(component, Path(out_dir), library_dir=snapshot) for component in FMU_SCRIPTS}

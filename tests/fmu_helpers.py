@@ -12,6 +12,7 @@ import shutil
 
 import numpy as np
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
     fmi2CallbackFreeMemoryTYPE, calloc, free
 
@@ -69,6 +70,8 @@ class FmuInstance:
     def close(self) -> None:
         try:
             self.fmu.terminate()
+        except FMICallException:
+            pass  # after fmi2Error only fmi2FreeInstance is allowed
         finally:
             self.fmu.freeInstance()
             shutil.rmtree(self.unzip_dir, ignore_errors=True)

@@ -88,5 +88,6 @@ def test_c_host_outputs_equal_the_library_driven_from_python(built_fmus, c_host,
 def test_c_host_without_libpython_preloaded_cannot_load_the_fmu(built_fmus, c_host, tmp_path):
     result = run_host(c_host, built_fmus["controller"], tmp_path / "controller", "_exit",
                       {"LD_PRELOAD": "", "PYTHONPATH": os.pathsep.join(site.getsitepackages())})
-    assert result.returncode == 3
-    assert "undefined symbol" in result.stderr and "Py" in result.stderr
+    # The status shim loads, pythonfmu's library behind it does not: fmi2Instantiate returns NULL.
+    assert result.returncode == 4
+    assert "undefined symbol: _Py" in result.stderr and "fmi2Instantiate failed" in result.stderr

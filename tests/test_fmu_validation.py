@@ -103,37 +103,41 @@ def test_archive_has_experiment_documentation_requirements_and_the_same_library(
     assert digests == {digest}
 
 
-def test_invalid_parameter_is_logged_by_name_and_steps_are_refused(built_fmus):
+def test_invalid_parameter_gives_fmi2error_with_a_message_naming_it(built_fmus):
     messages = []
 
     def logger(component_environment, instance_name, status, category, message):
         messages.append((status, message.decode()))
 
-    plant = FmuInstance(built_fmus["plant"], "bad_plant", {"u0": -1.0}, logger=logger)
+    plant = FmuInstance(built_fmus["plant"], "bad_plant", {"u0": -1.0}, logger=logger, initialize=False)
     try:
-        # pythonfmu 0.7.0 cannot return fmi2Error: the call returns and the error is logged.
+        with pytest.raises(FMICallException) as failed:
+            plant.fmu.exitInitializationMode()
+        assert failed.value.status == 3  # fmi2Error, through the status shim
         assert any(status == 3 and "u0=-1.0" in text for status, text in messages), messages
         assert plant.fmu.getInteger([plant.vr("fmi_status")]) == [3]
-        with pytest.raises(FMICallException) as refused:
-            plant.fmu.doStep(0.0, 0.05)
-        assert refused.value.status == 2  # fmi2Discard, the instance stays usable
-        assert plant.get("u") == [2.0]  # outputs keep their start values
+        assert plant.get("u") == [2.0]  # outputs keep their start values, the process lives on
     finally:
         plant.close()
 
 
-def test_non_finite_input_is_refused_not_fatal(built_fmus):
+def test_non_finite_input_gives_fmi2error_and_a_saved_state_resumes(built_fmus):
     messages = []
     controller = FmuInstance(built_fmus["controller"], "ctl", {},
                              logger=lambda *args: messages.append((args[2], args[4].decode())))
     try:
+        controller.fmu.doStep(0.0, 0.05)
+        saved = controller.fmu.getFMUstate()
         controller.set(w_hat=float("nan"))
-        with pytest.raises(FMICallException) as refused:
-            controller.fmu.doStep(0.0, 0.05)
-        assert refused.value.status == 2
-        assert any("w_hat=nan" in text for _s, text in messages), messages
+        with pytest.raises(FMICallException) as failed:
+            controller.fmu.doStep(0.05, 0.05)
+        assert failed.value.status == 3
+        assert any(status == 3 and "w_hat=nan" in text for status, text in messages), messages
+        # FMI 2.0: after fmi2Error a master may go back to a saved state and go on.
+        controller.fmu.setFMUstate(saved)
+        controller.fmu.freeFMUstate(saved)
         controller.set(w_hat=0.0)
-        controller.fmu.doStep(0.0, 0.05)  # the same instance steps on
+        controller.fmu.doStep(0.05, 0.05)
         assert controller.fmu.getInteger([controller.vr("fmi_status")]) == [0]
     finally:
         controller.close()

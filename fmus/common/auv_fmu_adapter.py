@@ -18,8 +18,10 @@ instance's Python objects (later calls, even fmi2FreeInstance, touch freed
 objects), and nothing gives fmi2Error.  So no exception is ever allowed out of
 a callback: a bad parameter or input is logged with status fmi2Error
 (category ``logStatusError``, visible when the host turns logging on), the
-local Integer :data:`STATUS_VARIABLE` is set to 3, and every ``do_step`` is
-refused (fmi2Discard) until the instance is initialised with valid values.
+local Integer :data:`STATUS_VARIABLE` is set to 3 and the call is refused.
+The native status shim that ``build_fmus`` puts in front of pythonfmu's
+library (orchestrator/system_fmu/status_shim.c) turns that flag into
+fmi2Error.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 #: Name of the local Integer variable holding the status the adapter means for
 #: the last call (0 ok, 3 error) since pythonfmu cannot return fmi2Error.  It
-#: has value reference 0.
+#: has value reference 0, where the native status shim reads it.
 STATUS_VARIABLE = "fmi_status"
 STATUS_OK, STATUS_ERROR = 0, 3
 
@@ -162,7 +164,7 @@ class ComponentSlave(Fmi2Slave):
                 STATUS_VARIABLE,
                 causality=Fmi2Causality.local,
                 variability=Fmi2Variability.discrete,
-                description="status of the last call: 0 ok, 3 error (pythonfmu reports fmi2OK/fmi2Discard instead)",
+                description="status of the last call: 0 ok, 3 error (the linux64 status shim returns fmi2Error for it)",
                 getter=lambda: self.fmi_status,
                 setter=None,
             ),
