@@ -42,6 +42,12 @@ from .vehicle import VehicleParams, wing_force
 
 ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
 
+# Read-only constants of the full-EKF covariance step (np.eye(5) and np.eye(5) / 2.0).
+_EYE5 = np.eye(5)
+_HALF_EYE5 = np.eye(5) / 2.0
+_EYE5.flags.writeable = False
+_HALF_EYE5.flags.writeable = False
+
 
 def van_loan_discretisation(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = e^{A h} and Q_d = int_0^h e^{A s} Q e^{A^T s} ds by Van Loan's method."""
@@ -129,49 +135,71 @@ class NonlinearEstimatorModel:
         self.minv = np.linalg.inv(heave_pitch_inertia(vehicle))
         self.c_f = float(model.A[2, 4])
         self.a_f = float(model.A[4, 4])
+        # The same coefficients as Python floats for the scalar hot path (same IEEE products).
+        self._a = tuple(float(v) for v in self.a.ravel())
+        self._minv = tuple(float(v) for v in self.minv.ravel())
+        # The entries of df/dx that do not depend on x.
+        jac = np.zeros((5, 5))
+        jac[:2, :2] = self.a
+        jac[2, 1] = 1.0
+        jac[2, 4] = self.c_f
+        jac[4, 4] = self.a_f
+        self._jacobian_constant = jac
 
-    def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
-        w, q, th, _k, xf = x
+    def _rates(self, w: float, q: float, th: float, xf: float, beta: float) -> tuple:
+        """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f')."""
         _xw, zw, mw = wing_force(self.vehicle, self.u0, w, beta)
-        a, mi = self.a, self.minv
-        return np.array(
-            [
-                a[0, 0] * w + a[0, 1] * q + mi[0, 0] * zw + mi[0, 1] * mw,
-                a[1, 0] * w + a[1, 1] * q + mi[1, 0] * zw + mi[1, 1] * mw,
-                q + self.c_f * xf,
-                self.u0 * math.sin(th) - w * math.cos(th),
-                self.a_f * xf,
-            ]
+        a00, a01, a10, a11 = self._a
+        m00, m01, m10, m11 = self._minv
+        return (
+            a00 * w + a01 * q + m00 * zw + m01 * mw,
+            a10 * w + a11 * q + m10 * zw + m11 * mw,
+            q + self.c_f * xf,
+            self.u0 * math.sin(th) - w * math.cos(th),
+            self.a_f * xf,
         )
 
+    def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
+        """dx/dt of x = (w, q, theta, k, x_f), Eqs. (26)-(27)."""
+        w, q, th, _k, xf = (float(v) for v in x)
+        return np.array(self._rates(w, q, th, xf, beta))
+
     def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int) -> np.ndarray:
-        """RK4 over ``h`` in ``substeps`` equal steps, beta held."""
+        """RK4 over ``h`` in ``substeps`` equal steps, beta held.
+
+        Scalar code (a numpy call costs more than these five rates); the
+        operations and their order are those of the vector form
+        x + dt/6 (k1 + 2 k2 + 2 k3 + k4), so the result is the same to the bit.
+        """
         dt = h / substeps
-        f = self.derivatives
+        half, sixth = 0.5 * dt, dt / 6.0
+        f = self._rates
+        x0, x1, x2, x3, x4 = x.tolist()
         for _ in range(substeps):
-            k1 = f(x, beta)
-            k2 = f(x + 0.5 * dt * k1, beta)
-            k3 = f(x + 0.5 * dt * k2, beta)
-            k4 = f(x + dt * k3, beta)
-            x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+            a0, a1, a2, a3, a4 = f(x0, x1, x2, x4, beta)
+            b0, b1, b2, b3, b4 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x4 + half * a4, beta)
+            c0, c1, c2, c3, c4 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x4 + half * b4, beta)
+            d0, d1, d2, d3, d4 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x4 + dt * c4, beta)
+            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        return np.array((x0, x1, x2, x3, x4))
 
     def jacobian(self, x: np.ndarray, beta: float) -> np.ndarray:
         """df/dx at x: analytic except the wing term in w (central difference)."""
-        w, _q, th, _k, _xf = x
-        jac = np.zeros((5, 5))
-        jac[:2, :2] = self.a
+        w, th = float(x[0]), float(x[2])
+        jac = self._jacobian_constant.copy()
         dw = 1e-6 * max(1.0, abs(w))
         _, zp, mp = wing_force(self.vehicle, self.u0, w + dw, beta)
         _, zm, mm = wing_force(self.vehicle, self.u0, w - dw, beta)
         dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
-        jac[0, 0] += self.minv[0, 0] * dz + self.minv[0, 1] * dm
-        jac[1, 0] += self.minv[1, 0] * dz + self.minv[1, 1] * dm
-        jac[2, 1] = 1.0
-        jac[2, 4] = self.c_f
+        m00, m01, m10, m11 = self._minv
+        jac[0, 0] += m00 * dz + m01 * dm
+        jac[1, 0] += m10 * dz + m11 * dm
         jac[3, 0] = -math.cos(th)
         jac[3, 2] = self.u0 * math.cos(th) + w * math.sin(th)
-        jac[4, 4] = self.a_f
         return jac
 
 
@@ -287,7 +315,7 @@ class StateEstimator:
             self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
         F = self.nonlinear.jacobian(self.x_hat, beta)
         Fh = F * h
-        phi = np.eye(5) + Fh @ (np.eye(5) + Fh @ (np.eye(5) / 2.0 + Fh / 6.0))
+        phi = _EYE5 + Fh @ (_EYE5 + Fh @ (_HALF_EYE5 + Fh / 6.0))
         return phi @ self.P @ phi.T + filt.Q_d
 
     def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
