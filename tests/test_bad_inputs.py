@@ -424,10 +424,6 @@ def _expect_fmi2_error(call):
     assert info.value.status == 3  # fmi2Error, not fmi2Fatal (4) or fmi2Discard (2)
 
 
-_FMU_STATUS = pytest.mark.xfail(
-    strict=False, reason="FMUs in progress: exitInitializationMode still answers fmi2OK to a bad parameter and doStep "
-                         "fmi2Discard to a bad input (the status shim of fmus/common is not in the built FMUs yet)")
-
 FMU_PARAMETER_CASES = [
     ("plant", "m", -800.0, "m=-800.0"),  # negative mass
     ("plant", "b_w", 0.0, "b_w=0.0"),  # zero wing area
@@ -441,7 +437,6 @@ FMU_PARAMETER_CASES = [
 
 
 @pytest.mark.slow
-@_FMU_STATUS
 @pytest.mark.parametrize("component, name, value, fragment", FMU_PARAMETER_CASES,
                          ids=[f"{c}.{n}={v}" for c, n, v, _f in FMU_PARAMETER_CASES])
 def test_fmu_refuses_a_bad_parameter_at_initialisation_with_fmi2_error(built_fmus, component, name, value,
@@ -464,7 +459,6 @@ FMU_INPUT_CASES = [
 
 
 @pytest.mark.slow
-@_FMU_STATUS
 @pytest.mark.parametrize("component, name, value", FMU_INPUT_CASES,
                          ids=[f"{c}.{n}={v}" for c, n, v in FMU_INPUT_CASES])
 def test_fmu_refuses_a_non_finite_input_at_a_step_with_fmi2_error(built_fmus, component, name, value):
