@@ -204,6 +204,7 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
             fd, tmp_dest = tempfile.mkstemp(suffix=".fmu", dir=out_dir)
             os.close(fd)
             shutil.copyfile(tmp_fmu, tmp_dest)
+            os.chmod(tmp_dest, 0o644)  # mkstemp makes it 0600; an FMU is meant to be shared
             os.replace(tmp_dest, dest)
         finally:
             # pythonfmu leaves the staging directory on sys.path and its modules
