@@ -194,11 +194,6 @@ def run_cli(packed_ssp, tmp_path, monkeypatch):
     return run
 
 
-_MASTER_ZERO_ROWS = pytest.mark.xfail(
-    strict=False, reason="master: a parameter the library refuses in the monolithic run ends in an IndexError "
-                         "traceback (run_ssp formats the kept-rows note with zero rows) and leaves an empty "
-                         "r.csv.partial")
-
 CLI_PARAMETER_CASES = [
     # (start values, fragments); the library's messages reach the user unchanged
     (["plant.m", "-800"], ["m=-800.0", "> 0"]),
@@ -212,7 +207,6 @@ CLI_PARAMETER_CASES = [
 ]
 
 
-@_MASTER_ZERO_ROWS
 @pytest.mark.parametrize("values, fragments", CLI_PARAMETER_CASES, ids=[v[0] for v, _f in CLI_PARAMETER_CASES])
 def test_cli_bad_parameter_value_is_one_line_and_writes_nothing(run_cli, capsys, values, fragments):
     rc, out_dir = run_cli("--start-values", *values)
@@ -220,7 +214,6 @@ def test_cli_bad_parameter_value_is_one_line_and_writes_nothing(run_cli, capsys,
     _assert_nothing_written(out_dir)
 
 
-@_MASTER_ZERO_ROWS
 @pytest.mark.parametrize("name, fragments", [("empty", ["contains no points"]),
                                              ("non_monotonic", ["strictly increasing"])])
 def test_cli_bad_csv_floor_profile(run_cli, csv_files, capsys, name, fragments):
@@ -244,8 +237,6 @@ def test_cli_bad_option_is_one_line_and_writes_nothing(run_cli, capsys, extra, f
     _assert_nothing_written(out_dir)
 
 
-@pytest.mark.xfail(strict=False, reason="master: an output path below a regular file ends in a FileExistsError "
-                                        "traceback (CsvRecorder's makedirs is not turned into a UserError)")
 def test_cli_output_below_a_regular_file_is_one_line(run_cli, tmp_path, capsys, packed_ssp):
     (tmp_path / "blocker").write_text("not a directory")
     rc = _cli(["simulate", str(packed_ssp), "--monolithic", "--no-progress", "--stop-time", "1",
@@ -282,8 +273,6 @@ def test_cli_divergence_exits_4_naming_component_and_variable(run_cli, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="numpy RuntimeWarnings (overflow on the way to NaN) reach stderr before the "
-                                        "one-line divergence message; the master could run under np.errstate")
 def test_cli_divergence_in_a_process_prints_only_the_one_line(packed_ssp, tmp_path):
     import os
     import subprocess
