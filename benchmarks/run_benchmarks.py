@@ -501,15 +501,21 @@ def bench_sweep(cfg) -> dict:
             wall = time.perf_counter() - started
             if proc.returncode != 0:
                 raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
+            import re
+
             import pandas as pd
 
+            split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
             frame = pd.read_parquet(table)
             out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
                           "sum_run_wall_s": float(frame["wall_time_s"].sum()),
                           "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
                           "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
+                          "startup_s": float(split.group(1)) if split else math.nan,
+                          "execute_s": float(split.group(2)) if split else math.nan,
                           "command": " ".join(cmd[1:])}
     out["speedup"] = out["serial"]["wall_s"] / out["2 workers"]["wall_s"]
+    out["speedup_execute"] = out["serial"]["execute_s"] / out["2 workers"]["execute_s"]
     out["engine"] = "monolithic" if cfg.sweep_monolithic else "cosim"
     return out
 
@@ -658,10 +664,14 @@ def print_report(cfg, results: dict, errors: dict) -> None:
         for label in ("serial", "2 workers"):
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
-            p(f"  {label:<10} {r['wall_s']:7.1f} s wall  ({r['ok']}/{r['runs']} ok; runs: {r['sum_run_wall_s']:.1f} s wall, "
-              f"{r['sum_run_cpu_s']:.1f} s CPU; CPU per process: {workers} s)")
-        p(f"  speed-up 2 workers vs serial (wall): {s['speedup']:.2f}x (target >= 1.7x: "
-          f"{'met' if s['speedup'] >= 1.7 else 'NOT met'})")
+            rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
+            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter and CLI {rest:.1f} s + start-up {r['startup_s']:.1f}"
+              f" s (cluster, imports in each worker) + runs {r['execute_s']:.1f} s")
+            p(f"  {'':<10} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
+              f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
+        for label, value in (("end to end", s["speedup"]), ("runs only (after start-up)", s["speedup_execute"])):
+            p(f"  speed-up 2 workers vs serial, {label + ':':<28}{value:5.2f}x (target >= 1.7x: "
+              f"{'met' if value >= 1.7 else 'NOT met'})")
         balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
         p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free cores,"
           f" before cluster start-up; not a wall-time measurement)")

@@ -450,7 +450,9 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
     ``serial`` runs in this process (no Dask); else on ``scheduler`` (an
     existing Dask cluster) or an embedded ``LocalCluster`` with ``workers``
     processes (one per core by default), one thread each.
-    Returns counts: total, skipped, ok, failed and the wall time (s).
+    Returns counts: total, skipped, ok, failed, the wall time (s) and its
+    split: ``startup_s`` (cluster start and :func:`warm_up` of every worker,
+    or of this process when serial) and ``execute_s`` (the runs themselves).
     """
     done = table.done_ids(retry_failed)
     todo = [s for s in specs if s.run_id not in done]
@@ -464,22 +466,46 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
         bar.update(1)
         bar.set_postfix(failed=counts["failed"], refresh=False)
 
+    timing = {}
     try:
         if not todo:
             pass
         elif serial:
+            warm_up(todo[0])
+            timing["execute_started"] = time.perf_counter()
             for spec in todo:
                 record(run_one(spec))
         else:
-            _run_on_dask(todo, record, workers, scheduler)
+            _run_on_dask(todo, record, workers, scheduler, timing)
     finally:
         table.flush()
         bar.close()
-    counts["wall_time_s"] = time.perf_counter() - started
+    ended = time.perf_counter()
+    counts["wall_time_s"] = ended - started
+    execute_started = timing.get("execute_started", ended)
+    counts["startup_s"], counts["execute_s"] = execute_started - started, ended - execute_started
     return counts
 
 
-def _run_on_dask(todo, record, workers, scheduler):
+def warm_up(spec: RunSpec) -> None:
+    """Load what a run needs once per process, so the first run of each worker does not pay it.
+
+    Imports for the monolithic run; for the co-simulation a one-step run of
+    the SSP, which also loads the FMUs' bundled library and unpacks the SSP.
+    """
+    import auv_cosim.closed_loop  # noqa: F401 - scipy, python-control and the designs' modules
+    import auv_cosim.metrics  # noqa: F401
+
+    if not spec.monolithic:
+        from .master import run_ssp
+
+        try:
+            run_ssp(_ssp_directory(spec.ssp_path), stop_time=spec.step, step_size=spec.step, progress=False)
+        except Exception:  # noqa: BLE001 - a broken SSP shows up in the runs' rows, with their errors
+            pass
+
+
+def _run_on_dask(todo, record, workers, scheduler, timing):
     import logging
 
     from distributed import Client, LocalCluster, as_completed
@@ -495,6 +521,8 @@ def _run_on_dask(todo, record, workers, scheduler):
                                silence_logs=logging.CRITICAL)
         client = Client(cluster)
     try:
+        client.run(warm_up, todo[0])  # on every worker, in parallel
+        timing["execute_started"] = time.perf_counter()
         by_key = {}
         futures = []
         for spec in todo:
