@@ -119,3 +119,17 @@ def test_report_page_states_every_claim_with_a_verdict(tmp_path):
     assert "**fig03 (linear) vs fig07 (EKF)**" in page
     header = (tmp_path / "metrics.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["scenario", "band", "max_abs_altitude_error"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["report", "--only", "fig03", "nope"], "unknown scenario(s) nope"),
+    (["report", "--band", "0"], "--band 0.0 must be > 0 m"),
+    (["report", "--cosim", "--ssp", "/nonexistent/system.ssp", "--only", "fig03"], "--cosim needs /nonexistent"),
+    (["report", "--regenerate-references", "--only", "nope"], "unknown scenario(s) nope"),
+])
+def test_report_command_bad_input_is_one_line(capsys, argv, message):
+    from orchestrator.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
