@@ -584,15 +584,21 @@ def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_
     labels, data = [], []
     for key, group in groups:
         key = key if isinstance(key, tuple) else (key,)
-        labels.append("\n".join(f"{b[6:]}={k}" for b, k in zip(by, key)) if by else "all runs")
+        labels.append("\n".join(f"{b[6:]} =\n{k}" for b, k in zip(by, key)) if by else "all runs")
         data.append(group[metric].to_numpy(dtype=float))
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.8 * len(data)), 4.2))
+    fig, ax = plt.subplots(figsize=(max(5.0, 2.4 * len(data)), 4.6))
     ax.boxplot(data, showfliers=False)
     ax.set_xticks(range(1, len(labels) + 1), labels)
     rng = np.random.default_rng(0)
     for i, values in enumerate(data, start=1):
         ax.plot(i + rng.uniform(-0.12, 0.12, len(values)), values, ".", alpha=0.5, color="tab:blue")
-    ax.set_ylabel(metric)
+    try:
+        from auv_cosim.metrics import METRIC_UNITS
+
+        unit = METRIC_UNITS.get(metric, "")
+    except ImportError:
+        unit = ""
+    ax.set_ylabel(f"{metric} ({unit})" if unit else metric)
     failed = int((frame["status"] != "ok").sum()) if "status" in frame else 0
     ax.set_title(title or f"{metric}: {len(ok)} runs" + (f" ({failed} failed, not shown)" if failed else ""))
     ax.grid(axis="y", alpha=0.3)
