@@ -278,3 +278,18 @@ def test_faults_change_the_measurement_only_and_hold_it_when_invalid(period, rat
 @functools.lru_cache(maxsize=1)
 def _clean_run():
     return _drive(make_plant({}), 30)
+
+
+@pytest.mark.slow
+def test_cosimulation_of_the_combined_faults_equals_the_reference(packed_ssp):
+    """The FMUs carry altitude_valid through the SSD: the co-simulation equals run_reference under faults."""
+    from orchestrator.master import run_ssp
+
+    cosim = run_ssp(str(packed_ssp), scenario="fault_combined", stop_time=10.0, progress=False)
+    _d, v = load_scenario("fault_combined")
+    ref = run_reference(v["plant"], v["estimator"], v["controller"], 10.0, H)
+    for name in ("altitude", "altitude_deviation", "beta", "k_hat", "x_f_hat"):
+        np.testing.assert_allclose(np.asarray(cosim[name]), ref[name], rtol=0, atol=1e-9, err_msg=name)
+    # The faults are active in this window: the 2 s dropout at the start holds the measurement.
+    held = ref["altitude_deviation"][1:40]
+    assert np.all(held == held[0])
