@@ -8,8 +8,8 @@ agree to rounding.  The pythonfmu library is not linked against libpython, so
 the host preloads it (LD_PRELOAD); the embedded interpreter finds numpy, scipy
 and python-control through PYTHONPATH.  The host leaves with _exit after
 fmi2FreeInstance: a normal exit unloads the library, whose destructor runs
-Py_Finalize with numpy and scipy loaded, which crashes now and then (SIGSEGV
-or glibc heap-corruption abort; docs/fmus.md).
+Py_Finalize with numpy and scipy loaded, which crashed in 4 of 30 runs
+(SIGSEGV after all output was written; docs/fmus.md).
 """
 
 from __future__ import annotations
