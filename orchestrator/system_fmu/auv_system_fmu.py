@@ -29,6 +29,12 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from auv_cosim.closed_loop import SIGNALS
 from orchestrator.system_fmu.system_parameters import effective_value, start_values, system_parameters
 
+# pythonfmu 0.7.0 re-executes this script at every fmi2Instantiate and then drops one reference to the
+# module dict it only borrowed; without one extra reference per execution the dict is freed twice at
+# process exit ("corrupted double-linked list").  Same workaround as hold_module_dict in
+# fmus/common/auv_fmu_adapter.py (see docs/fmus.md).
+globals().setdefault("_pythonfmu_dict_references", []).append(globals())
+
 _FMI_TYPES = {float: Real, int: Integer, str: String}
 STATUS_VARIABLE = "fmi_status"  # value reference 0, read by the status shim (same convention as the components)
 STATUS_OK, STATUS_ERROR = 0, 3
