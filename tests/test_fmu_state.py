@@ -74,3 +74,33 @@ def test_hidden_state_is_needed(built_fmus):
     finally:
         reference.close()
         fresh.close()
+
+
+def test_plant_fmu_result_does_not_depend_on_the_communication_steps(built_fmus):
+    """Variable communication steps: the internal RK4 grid (0.01 s) is the plant's own.
+
+    Over 1 s with inputs held, steps of 0.05 s and alternating 0.02/0.03 s give
+    the same internal grid (equal to rounding); irregular steps of 0.037 s end
+    their last internal step short, which changes the result by RK4's local
+    error only.
+    """
+    names = ("altitude", "u", "w", "q", "theta_c", "x_c", "z_c")
+
+    def run(steps):
+        plant = FmuInstance(built_fmus["plant"], "plant_steps", {"seabed_kind": "sinusoid"})
+        try:
+            plant.set(beta=0.1, nu=5.0)
+            t = 0.0
+            for h in steps:
+                plant.fmu.doStep(t, h)
+                t += h
+            return plant.get(*names)
+        finally:
+            plant.close()
+
+    regular = run([0.05] * 20)
+    alternating = run([0.02, 0.03] * 20)
+    irregular = run([0.037] * 27 + [1.0 - 27 * 0.037])
+    assert alternating == pytest.approx(regular, rel=0.0, abs=1e-12)
+    assert irregular == pytest.approx(regular, rel=0.0, abs=1e-7)
+    assert regular != run([0.05] * 19)  # and the run did move
