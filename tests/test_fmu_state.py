@@ -4,7 +4,7 @@ Each FMU is driven through fmpy with inputs that change every step and in a
 configuration whose hidden state is not in any FMI variable: altimeter noise
 (RNG state) and the altimeter warm start in the plant, the full-EKF covariance
 in the estimator, the speed-loop integral and the internal estimator of the
-output-feedback controller.  A control run shows that the hidden state matters:
+output-feedback controller, the FW-LQG controller's state.  A control run shows that the hidden state matters:
 copying only the registered variables (pythonfmu's default state) does not repeat.
 """
 
@@ -28,6 +28,8 @@ CASES = {
                    lambda k: {"altitude_deviation": 0.5 * math.sin(0.1 * k), "u": 2.0 + 0.05 * math.sin(0.2 * k)},
                    ("beta", "nu", "beta_unsaturated")),
 }
+# FW-LQG: the hidden state is the frequency-weighted controller's own state.
+CASES["controller-fw_lqg"] = ({"kind": "fw_lqg"},) + CASES["controller"][1:]
 
 
 def _run(instance, inputs, outputs, first_step, count):
@@ -42,7 +44,8 @@ def _run(instance, inputs, outputs, first_step, count):
 @pytest.mark.parametrize("component", sorted(CASES))
 def test_restore_then_step_repeats_the_outputs_exactly(built_fmus, component):
     parameters, inputs, outputs = CASES[component]
-    instance = FmuInstance(built_fmus[component], f"{component}_state", parameters)
+    fmu = built_fmus[component.split("-")[0]]
+    instance = FmuInstance(fmu, f"{component}_state", parameters)
     try:
         _run(instance, inputs, outputs, 0, 40)
         saved = instance.fmu.getFMUstate()
