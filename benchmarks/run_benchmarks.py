@@ -654,7 +654,8 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             short, long = (results["memory"].get(f"{engine} {t:g} s", {}) for t in
                            (cfg.stop_time, cfg.memory_stop_time))
             if "peak_rss_kB" in short and "peak_rss_kB" in long:
-                p(f"  {engine}: {cfg.memory_stop_time:g} s run peaks {(long['peak_rss_kB'] - short['peak_rss_kB']) / 1024:+.1f}"
+                growth = (long["peak_rss_kB"] - short["peak_rss_kB"]) / 1024
+                p(f"  {engine}: {cfg.memory_stop_time:g} s run peaks {growth:+.1f}"
                   f" MB over the {cfg.stop_time:g} s run")
         p("")
     if "sweep" in results:
@@ -665,16 +666,16 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
             rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
-            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter and CLI {rest:.1f} s + start-up {r['startup_s']:.1f}"
-              f" s (cluster, imports in each worker) + runs {r['execute_s']:.1f} s")
+            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter and CLI {rest:.1f} s + start-up "
+              f"{r['startup_s']:.1f} s (cluster, imports in each worker) + runs {r['execute_s']:.1f} s")
             p(f"  {'':<10} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
         for label, value in (("end to end", s["speedup"]), ("runs only (after start-up)", s["speedup_execute"])):
             p(f"  speed-up 2 workers vs serial, {label + ':':<28}{value:5.2f}x (target >= 1.7x: "
               f"{'met' if value >= 1.7 else 'NOT met'})")
         balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
-        p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free cores,"
-          f" before cluster start-up; not a wall-time measurement)")
+        p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free"
+          f" cores, before cluster start-up; not a wall-time measurement)")
         p(f"  command: auv-cosim {s['2 workers']['command'].split('cli ', 1)[-1]}")
         p("")
     for part, message in errors.items():
@@ -702,7 +703,9 @@ def main(argv=None) -> int:
         return 0
     cfg.load_average = os.getloadavg()
     parts = [p for p in (cfg.only or PARTS) if p not in cfg.skip]
-    needs_ssp = {"master", "fmpy", "libcosim", "breakdown", "memory"} | ({"sweep"} if not cfg.sweep_monolithic else set())
+    needs_ssp = {"master", "fmpy", "libcosim", "breakdown", "memory"}
+    if not cfg.sweep_monolithic:
+        needs_ssp.add("sweep")
     if needs_ssp & set(parts) and not cfg.ssp.is_file():
         print(f"{cfg.ssp} not found: run 'auv-cosim build' first (parts needing it will fail)", file=sys.stderr)
     results, errors = {}, {}

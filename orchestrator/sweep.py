@@ -4,9 +4,10 @@ A sweep is a list of :class:`RunSpec` (a base scenario plus parameter
 overrides ``<component>.<parameter> -> value``), each identified by a hash
 of what determines its result (:func:`run_id`).  :func:`run_one` executes one
 run on a worker and never raises: a failing run comes back as a row with its
-error string.  :class:`ResultTable` keeps the Parquet table of summary
-metrics, rewritten atomically after every finished run, so an interrupted
-sweep keeps what it has done and a restart skips those runs.
+error string (a collision with the floor included).  :class:`ResultTable`
+keeps the Parquet table of summary metrics, rewritten atomically as runs
+finish, so an interrupted sweep keeps what it has done and a restart skips
+those runs.
 
 Linked design parameters: the estimator's design must match the
 controller's (u0, R_c, R_o, A_d, G_d, hydro_scale, docs/CONTRIBUTING), so an
@@ -278,23 +279,10 @@ def make_specs(scenario: str, points: list[dict], stop_time: float, step: float,
 
 
 def summary_metrics(results: dict) -> dict:
-    """Summary metrics of one run: :func:`auv_cosim.metrics.run_metrics` when it exists."""
-    try:
-        from auv_cosim.metrics import run_metrics
-    except ImportError:
-        run_metrics = None
-    if run_metrics is not None:
-        metrics = run_metrics(results)
-        return {k: _scalar(v) for k, v in dict(metrics).items() if _is_scalar(v)}
-    error = np.asarray(results["altitude_error"], dtype=float)
-    beta = np.asarray(results["beta"], dtype=float)
-    return {
-        "max_abs_altitude_error": float(np.max(np.abs(error))),
-        "rms_altitude_error": float(np.sqrt(np.mean(error * error))),
-        "final_altitude_error": float(error[-1]),
-        "min_altitude": float(np.min(results["altitude"])),
-        "max_abs_beta": float(np.max(np.abs(beta))),
-    }
+    """The scalar metrics of :func:`auv_cosim.metrics.run_metrics` for one run's results."""
+    from auv_cosim.metrics import run_metrics
+
+    return {k: _scalar(v) for k, v in dict(run_metrics(results)).items() if _is_scalar(v)}
 
 
 def _is_scalar(v) -> bool:
@@ -318,8 +306,8 @@ def simulate(spec: RunSpec) -> dict:
     # scenario cannot leak into a run of another base scenario: the FMUs get
     # exactly the values the monolithic run builds its components from.
     start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
-    result = run_ssp(_ssp_directory(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time, step_size=spec.step,
-                     progress=False)
+    result = run_ssp(_ssp_directory(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time,
+                     step_size=spec.step, progress=False)
     return {name: np.asarray(column) for name, column in result.items()}
 
 

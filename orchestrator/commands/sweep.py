@@ -50,7 +50,8 @@ def register(subparsers) -> None:
                    help="also write each run's trajectory to DIR/<run_id>.parquet")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="address of an existing Dask scheduler")
-    where.add_argument("--workers", type=int, default=None, help="workers of the embedded LocalCluster (default: cores)")
+    where.add_argument("--workers", type=int, default=None,
+                       help="workers of the embedded LocalCluster (default: one per core)")
     where.add_argument("--serial", action="store_true", help="run in this process, no Dask")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
