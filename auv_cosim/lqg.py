@@ -60,12 +60,6 @@ class LqgDesign:
     R_o: float  #: measurement-noise intensity used for the filter
 
 
-def controller_model(vehicle: VehicleParams, params: DesignParams) -> LinearModel:
-    """The linear model the controller is designed on (hydrodynamics scaled by ``hydro_scale``)."""
-    params.validate()
-    return linear_model(vehicle.with_scaled_hydrodynamics(params.hydro_scale), params.u0, params.disturbance)
-
-
 @dataclass(frozen=True)
 class LoopMargins:
     """Stability margins of a loop broken at the plant input (the wing angle beta).
@@ -133,7 +127,12 @@ class LqgDesign:
 
 
 def controller_model(vehicle: VehicleParams, params: DesignParams) -> LinearModel:
-    """The linear model the controller is designed on (hydrodynamics scaled by ``hydro_scale``)."""
+    """The linear model the controller is designed on (hydrodynamics scaled by ``hydro_scale``).
+
+    Raises ``ValueError`` naming the first invalid vehicle or design parameter,
+    before any Riccati equation is attempted.
+    """
+    vehicle.validate()
     params.validate()
     return linear_model(vehicle.with_scaled_hydrodynamics(params.hydro_scale), params.u0, params.disturbance)
 

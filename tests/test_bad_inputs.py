@@ -118,12 +118,6 @@ def test_missing_csv_floor_profile_is_refused(tmp_path):
         make_plant({"seabed_kind": "csv", "csv_path": str(tmp_path / "nowhere.csv")})
 
 
-_VEHICLE_BEFORE_DESIGN = pytest.mark.xfail(
-    strict=False, reason="vehicle parameters are not validated before the LQG/LTR design (lqg.py / parameters.py): "
-                         "the estimator accepts m < 0, the controller fails with 'Singular matrix'")
-
-
-@_VEHICLE_BEFORE_DESIGN
 @pytest.mark.parametrize("component, values, fragment", [
     ("estimator", {"m": -800.0}, "m=-800.0"),
     ("controller", {"m": 0.0}, "m=0.0"),
