@@ -56,5 +56,28 @@ def main(argv: list[str] | None = None) -> int:
     return int(result or 0)
 
 
+def exit_now_if_fmus_loaded(code: int) -> None:
+    """Exit with ``code`` skipping interpreter finalisation if pythonfmu FMUs were loaded; else return.
+
+    pythonfmu 0.7.0 FMUs run inside the host interpreter and now and then leave
+    the heap corrupted in a way glibc only notices at process exit (an abort,
+    'corrupted double-linked list', in OpenBLAS's thread shutdown; see
+    docs/fmus.md).  Every result has been written and renamed by now, so
+    leaving through ``os._exit`` after flushing loses nothing and keeps the
+    exit status the command chose.
+    """
+    if "pythonfmu" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def run() -> None:
+    """Console-script entry point of ``auv-cosim``."""
+    code = main()
+    exit_now_if_fmus_loaded(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -50,3 +50,25 @@ def reference_matrix_runs():
     from orchestrator.report import run_matrix
 
     return run_matrix(load_scenarios(), workers=2)
+
+
+# pythonfmu 0.7.0 FMUs loaded into this process can leave the heap corrupted in
+# a way glibc only detects at interpreter exit (an abort after the summary has
+# been printed; see docs/fmus.md).  Leave through os._exit with pytest's own
+# exit status once everything is reported, as `auv-cosim` does.
+_EXIT_STATUS = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["status"] = int(exitstatus)
+
+
+import pytest as _pytest  # noqa: E402
+
+
+@_pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if "status" in _EXIT_STATUS and not hasattr(config, "workerinput"):
+        from orchestrator.cli import exit_now_if_fmus_loaded
+
+        exit_now_if_fmus_loaded(_EXIT_STATUS["status"])
