@@ -452,7 +452,8 @@ def _status_kB(field: str) -> int:
 
 
 def _memory_child(args) -> None:
-    """Child process: one run streamed to a CSV; prints its RSS before the run and its peak (kB).
+    """Child process: one run streamed to a CSV (``keep_results=False``, as ``auv-cosim simulate`` without
+    ``--plot``); prints its RSS before the run and its peak (kB).
 
     VmHWM (not getrusage's ru_maxrss, which Linux carries over fork/exec from
     the parent) is the peak of this process alone.
@@ -464,11 +465,11 @@ def _memory_child(args) -> None:
         out = os.path.join(tmp, "run.csv")
         started = time.perf_counter()
         r = run_ssp(args.ssp, scenario=args.scenario, stop_time=args.stop_time, step_size=args.step,
-                    output_file=out, monolithic=args.engine == "monolithic", progress=False)
+                    output_file=out, monolithic=args.engine == "monolithic", progress=False, keep_results=False)
         wall = time.perf_counter() - started
         size = os.path.getsize(out)
     peak = _status_kB("VmHWM")
-    print(json.dumps({"steps": len(r["time"]) - 1, "baseline_rss_kB": baseline, "peak_rss_kB": peak, "wall_s": wall,
+    print(json.dumps({"steps": r.summary.rows - 1, "baseline_rss_kB": baseline, "peak_rss_kB": peak, "wall_s": wall,
                       "csv_bytes": size, "ru_maxrss_kB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 
 

@@ -79,6 +79,7 @@ class RunResult(dict):
     output_file: str | None = None
     wall_time_s: float = 0.0
     parameters: dict | None = None  #: {component: {name: value}} as applied (overrides only)
+    summary = None  #: :class:`orchestrator.recording.RunSummary` of the recorded rows
 
 
 def _whole_steps(duration: float, step: float, what: str) -> int:
@@ -547,7 +548,7 @@ def _schema_types() -> dict:
 
 def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_time: float | None = None,
             step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
-            monolithic: bool = False, progress: bool | None = None) -> RunResult:
+            monolithic: bool = False, progress: bool | None = None, keep_results: bool = True) -> RunResult:
     """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
 
     Parameters
@@ -570,15 +571,20 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal (shown only
         once the run has taken :data:`PROGRESS_DELAY_S`).
+    keep_results : bool
+        Keep the recorded rows (one preallocated float64 array) for the
+        result.  With ``False`` and an ``output_file`` the run holds no row in
+        memory (peak RSS independent of the run's length); the result then
+        has no columns, only ``summary``.
 
     Returns
     -------
     RunResult
-        ``{"time": array, column: array}`` for :data:`COLUMNS`, with
-        ``scenario``, ``settings``, ``output_file`` and ``wall_time_s``.
+        ``{"time": array, column: array}`` for :data:`COLUMNS` (empty without
+        ``keep_results``), with ``scenario``, ``settings``, ``output_file``,
+        ``wall_time_s`` and ``summary``
+        (:class:`orchestrator.recording.RunSummary`).
     """
-    import numpy as np
-
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
         directory = open_ssp(ssp_path, os.path.join(workdir, "ssp"))
@@ -607,11 +613,13 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
                 interrupt.check()
             else:
                 rows, first = _start_monolithic(values, settings)
+            # rows: t = 0, every record_every-th step, the last step, and at most one unhealthy row
+            capacity = settings.n_steps // settings.record_every + 3
             if output_file:
                 path = output_file.replace("{scenario}", scenario_name or "default")
-                recorder = CsvRecorder(path, COLUMNS)
+                recorder = CsvRecorder(path, COLUMNS, keep=keep_results, capacity=capacity)
             else:
-                recorder = MemoryRecorder(COLUMNS)
+                recorder = MemoryRecorder(COLUMNS, keep=keep_results, capacity=capacity)
             bar = _progress_bar(settings.n_steps, progress)
             quiet = _quiet_numerics()
             quiet.__enter__()
@@ -621,12 +629,12 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
                 else:
                     _run_monolithic(rows, first, settings, recorder, bar, interrupt)
             except BaseException as exc:
-                if not recorder.rows:
+                if not recorder.count:
                     recorder.discard()
                     raise
                 kept = recorder.abort()
                 if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
-                    note = f"{len(recorder.rows)} rows up to t={recorder.rows[-1][0]:g} s kept in {kept}"
+                    note = f"{recorder.count} rows up to t={recorder.last_time:g} s kept in {kept}"
                     exc.args = (f"{exc} ({note})" if isinstance(exc, UserError) else note,)
                 raise
             finally:
@@ -638,8 +646,9 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
             interrupt.__exit__()
             if fmus is not None:
                 fmus.free()
-    rows = np.array(recorder.rows, dtype=float)
-    result = RunResult({name: rows[:, i] for i, name in enumerate(COLUMNS)})
+    rows = recorder.results()
+    result = RunResult({} if rows is None else {name: rows[:, i] for i, name in enumerate(COLUMNS)})
+    result.summary = recorder.summary
     result.scenario = scenario_name
     result.settings = settings
     result.output_file = written

@@ -9,12 +9,21 @@ file of that name stays untouched until then).  When a run is aborted
 closes ``<output>.partial`` after its last complete row and keeps it: a
 well-formed CSV of everything computed up to the abort, never a half-written
 file under the final name.
+
+Memory: a recorder keeps no Python objects per row.  With ``keep=True`` the
+rows go into one preallocated float64 array (:meth:`results`; grown by
+doubling if a run writes more rows than announced), with ``keep=False``
+nothing is kept but the :class:`RunSummary` accumulators, so a 1-hour run
+costs the same memory as a 100 s one.
 """
 
 from __future__ import annotations
 
 import os
+import math
 import time
+
+import numpy as np
 
 from .errors import UserError
 
@@ -26,18 +35,75 @@ def _text(value) -> str:
     return repr(float(value))
 
 
+class RunSummary:
+    """Running figures of one run, updated per row: what the CLI prints without keeping the rows.
+
+    ``max_abs_altitude_error``, ``final_altitude_error`` and ``max_abs_beta``
+    equal :func:`auv_cosim.metrics.run_metrics` on the same rows exactly;
+    ``rms_altitude_error`` sums e^2 row by row (numpy's mean sums pairwise),
+    so it may differ from run_metrics' in the last bits (relative ~1e-15).
+    """
+
+    def __init__(self, columns):
+        self._error = columns.index("altitude_error")
+        self._beta = columns.index("beta")
+        self.rows = 0
+        self.max_abs_altitude_error = 0.0
+        self.final_altitude_error = math.nan
+        self.max_abs_beta = 0.0
+        self._sum_squares = 0.0
+
+    def add(self, row) -> None:
+        e = row[self._error]
+        self.rows += 1
+        self.final_altitude_error = e
+        self._sum_squares += e * e
+        self.max_abs_altitude_error = max(self.max_abs_altitude_error, abs(e))
+        self.max_abs_beta = max(self.max_abs_beta, abs(row[self._beta]))
+
+    @property
+    def rms_altitude_error(self) -> float:
+        return math.sqrt(self._sum_squares / self.rows) if self.rows else math.nan
+
+
+class _Rows:
+    """The rows written so far: count, last time, summary, and (``keep``) a float64 array of them."""
+
+    def __init__(self, columns, keep: bool, capacity: int):
+        self.columns = tuple(columns)
+        self.count = 0
+        self.last_time = math.nan
+        self.summary = RunSummary(self.columns)
+        self._array = np.empty((max(1, capacity), len(self.columns))) if keep else None
+
+    def add(self, row) -> None:
+        if self._array is not None:
+            if self.count == len(self._array):
+                self._array = np.concatenate([self._array, np.empty_like(self._array)])
+            self._array[self.count] = row
+        self.count += 1
+        self.last_time = row[0]
+        self.summary.add(row)
+
+    def results(self):
+        """``(rows, columns)`` array of the kept rows (a view), or ``None`` when the rows were not kept."""
+        return None if self._array is None else self._array[:self.count]
+
+
 class CsvRecorder:
     """Write ``columns`` then one line per :meth:`write`; ``time`` (first column) with 12 significant digits.
 
-    Also keeps the rows in memory (:attr:`rows`) for the caller's results.
+    ``keep``: also keep the rows for :meth:`results` (a float64 array
+    preallocated for ``capacity`` rows); either way :attr:`summary`,
+    :attr:`count` and :attr:`last_time` follow the rows written.
     """
 
-    def __init__(self, path: str, columns, flush_interval_s: float = 1.0):
+    def __init__(self, path: str, columns, flush_interval_s: float = 1.0, keep: bool = True, capacity: int = 1024):
         self.path = path
         self.partial_path = path + PARTIAL_SUFFIX
         directory = os.path.dirname(os.path.abspath(path))
         self.columns = tuple(columns)
-        self.rows: list = []
+        self._rows = _Rows(self.columns, keep, capacity)
         try:
             os.makedirs(directory, exist_ok=True)
             if os.path.isdir(path):
@@ -49,8 +115,15 @@ class CsvRecorder:
         self._flush_interval = flush_interval_s
         self._last_flush = time.monotonic()
 
+    count = property(lambda self: self._rows.count, doc="rows written")
+    last_time = property(lambda self: self._rows.last_time, doc="time of the last row written (s)")
+    summary = property(lambda self: self._rows.summary, doc=":class:`RunSummary` of the rows written")
+
+    def results(self):
+        return self._rows.results()
+
     def write(self, row) -> None:
-        self.rows.append(row)
+        self._rows.add(row)
         self._file.write("%.12g," % row[0] + ",".join([_text(v) for v in row[1:]]) + "\n")
         now = time.monotonic()
         if now - self._last_flush > self._flush_interval:
@@ -77,13 +150,20 @@ class CsvRecorder:
 class MemoryRecorder:
     """Same interface as :class:`CsvRecorder`, rows kept in memory only (no output file)."""
 
-    def __init__(self, columns):
+    def __init__(self, columns, keep: bool = True, capacity: int = 1024):
         self.columns = tuple(columns)
-        self.rows: list = []
+        self._rows = _Rows(self.columns, keep, capacity)
         self.path = self.partial_path = None
 
+    count = CsvRecorder.count
+    last_time = CsvRecorder.last_time
+    summary = CsvRecorder.summary
+
+    def results(self):
+        return self._rows.results()
+
     def write(self, row) -> None:
-        self.rows.append(row)
+        self._rows.add(row)
 
     def finish(self):
         return None

@@ -48,16 +48,15 @@ def start_value_pairs(tokens: list[str]) -> list[tuple[str, str]]:
 
 
 def summary_lines(result) -> list[str]:
-    from auv_cosim.metrics import run_metrics
-
-    m = run_metrics(result)
+    """The run's summary from the recorder's running figures (the rows need not be kept)."""
+    m = result.summary
     s = result.settings
     return [
         f"scenario {result.scenario or 'default'}: {s.stop_time:g} s in steps of {s.step_size:g} s "
         f"({s.n_steps} steps), wall time {result.wall_time_s:.2f} s",
-        f"max |altitude error| {m['max_abs_altitude_error']:.4f} m, RMS {m['rms_altitude_error']:.4f} m, "
-        f"final {m['final_altitude_error']:+.4f} m",
-        f"max |beta| {m['max_abs_beta']:.4f} rad",
+        f"max |altitude error| {m.max_abs_altitude_error:.4f} m, RMS {m.rms_altitude_error:.4f} m, "
+        f"final {m.final_altitude_error:+.4f} m",
+        f"max |beta| {m.max_abs_beta:.4f} rad",
     ]
 
 
@@ -72,7 +71,8 @@ def run(args) -> int:
     result = run_ssp(args.ssp, scenario=args.scenario, start_values=pairs, stop_time=args.stop_time,
                      step_size=args.step_size, output_interval=args.output_interval,
                      output_file=args.output_file or DEFAULT_OUTPUT, monolithic=args.monolithic,
-                     progress=False if args.no_progress else None)
+                     progress=False if args.no_progress else None,
+                     keep_results=bool(args.plot))  # the CSV streams to disk; rows kept only for the plot
     for line in summary_lines(result):
         print(line)
     print(f"results: {result.output_file}")
