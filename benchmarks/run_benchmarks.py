@@ -29,6 +29,7 @@ same FMUs), labelled as derived.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -76,7 +77,9 @@ class Timers:
         first_cpu, cpu_clock = self.first_cpu, time.process_time
         durations, starts = self.durations[key].append, self.starts[key].append
 
+        # functools.wraps keeps the signature: fmpy derives the ctypes argtypes of fmi2* from the annotations
         if first_only:  # just stamp the first call (cheap)
+            @functools.wraps(original)
             def stamped(*args, **kwargs):
                 if key not in first:
                     first[key] = clock()
@@ -84,6 +87,7 @@ class Timers:
                 return original(*args, **kwargs)
             setattr(owner, attribute, stamped)
         else:
+            @functools.wraps(original)
             def timed(*args, **kwargs):
                 started = clock()
                 if key not in first:
@@ -111,14 +115,15 @@ class Timers:
 
 
 def wrap_fmpy(timers: Timers, full: bool = False):
-    """Time FMU2Slave.doStep (and set/getReal with ``full``); stamp the first terminate."""
+    """Time FMU2Slave.doStep (and fmi2SetReal/fmi2GetReal with ``full``); stamp the first terminate."""
     from fmpy.fmi2 import FMU2Slave
 
     timers.wrap(FMU2Slave, "doStep", "doStep")
     timers.wrap(FMU2Slave, "terminate", "terminate", first_only=True)
     if full:
-        timers.wrap(FMU2Slave, "setReal", "setReal")
-        timers.wrap(FMU2Slave, "getReal", "getReal")
+        # our master calls fmi2SetReal/fmi2GetReal on preallocated arrays (fmpy's setReal/getReal call them too)
+        timers.wrap(FMU2Slave, "fmi2SetReal", "setReal")
+        timers.wrap(FMU2Slave, "fmi2GetReal", "getReal")
 
 
 def wrap_python_do_step(timers: Timers):

@@ -201,6 +201,20 @@ class _Slave:
     out_vrs: list
     out_lo: int  #: this slave's outputs occupy buffer[out_lo:out_hi]
     out_hi: int
+    # ctypes arrays built once for the per-step fmi2SetReal/fmi2GetReal (fmpy's setReal/getReal build new
+    # ones on every call: 14.9 vs 9.6 us for the plant's 14 outputs)
+    in_vr_array: object = None
+    in_values: object = None
+    out_vr_array: object = None
+    out_values: object = None
+
+    def prepare_real_arrays(self) -> None:
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        self.in_vr_array = (fmi2ValueReference * len(self.in_vrs))(*self.in_vrs)
+        self.in_values = (fmi2Real * len(self.in_vrs))()
+        self.out_vr_array = (fmi2ValueReference * len(self.out_vrs))(*self.out_vrs)
+        self.out_values = (fmi2Real * len(self.out_vrs))()
 
 
 def _variables(model_description) -> dict:
@@ -322,6 +336,7 @@ class FmuSystem:
             self._call(slave, "initialisation", fmu.exitInitializationMode)
         self.buffer = [0.0] * lo
         for s in self.slaves:
+            s.prepare_real_arrays()
             self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
         self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
         self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
@@ -343,11 +358,16 @@ class FmuSystem:
         buf = self.buffer
         s = None
         try:
+            # fmi2SetReal/fmi2GetReal on the preallocated arrays; fmpy raises FMICallException on a status
+            # above fmi2Warning, as its setReal/getReal do.
             for s in self.slaves:
+                fmu = s.fmu
                 if s.in_vrs:
-                    s.fmu.setReal(s.in_vrs, [buf[i] for i in s.in_src])
-                s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-                buf[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+                    s.in_values[:] = [buf[i] for i in s.in_src]
+                    fmu.fmi2SetReal(fmu.component, s.in_vr_array, len(s.in_vrs), s.in_values)
+                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                fmu.fmi2GetReal(fmu.component, s.out_vr_array, len(s.out_vrs), s.out_values)
+                buf[s.out_lo:s.out_hi] = s.out_values[:]  # [:] is a list: 1.1 us vs 3.3 us iterating ctypes
         except Exception:
             self.failed = s  # for failure(): which FMU refused
             raise

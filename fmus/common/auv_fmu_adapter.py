@@ -216,6 +216,36 @@ class ComponentSlave(Fmi2Slave):
                 nested=False,
             )
 
+    # -- Real values by value reference -------------------------------------------------
+    # pythonfmu 0.7.0's Fmi2Slave.get_real/set_real look each reference up in self.vars and check its
+    # type on every call; the getters and setters of the Real variables are fixed once registered, so
+    # they are looked up once.  A reference that is not a Real falls back to pythonfmu's (TypeError).
+    _real_getters = None
+    _real_setters = None
+
+    def _real_accessors(self):
+        self._real_getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
+        self._real_setters = {vr: v.setter for vr, v in self.vars.items() if isinstance(v, Real) and v.setter}
+
+    def get_real(self, vrs):
+        if self._real_getters is None:
+            self._real_accessors()
+        getters = self._real_getters
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        if self._real_setters is None:
+            self._real_accessors()
+        setters = self._real_setters
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except KeyError:
+            super().set_real(vrs, values)
+
     def _load_start_values(self) -> dict:
         # The built FMU carries the values in a resource file, so that
         # instantiation does not pay for a design at default parameters.
