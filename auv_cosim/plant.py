@@ -34,7 +34,7 @@ class _PlantCoreConfig:
     altitude_offset: float = _c(0.0, "m", "initial altitude deviation y(0) - y_d")
     noise_std: float = _c(0.0, "m", "altimeter noise standard deviation")
     seed: int = _c(0, "1", "seed of the altimeter noise generator")
-    internal_step: float = _c(0.01, "s", "fixed RK4 step of the vehicle integration")
+    internal_step: float = _c(0.05, "s", "fixed RK4 step of the vehicle integration")  # docs/modelling.md
     seabed_kind: str = _c("line", "", "floor profile: line, parabola, sinusoid, csv, random")
     slope: float = _c(0.5, "rad", "line: slope angle (positive climbs)")
     curvature: float = _c(0.15, "1", "parabola: coefficient of z = z0 - c x^2 / L")

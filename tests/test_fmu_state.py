@@ -90,7 +90,7 @@ def test_plant_fmu_result_does_not_depend_on_the_communication_steps(built_fmus)
     names = ("altitude", "u", "w", "q", "theta_c", "x_c", "z_c")
 
     def run(steps):
-        plant = FmuInstance(built_fmus["plant"], "plant_steps", {"seabed_kind": "sinusoid"})
+        plant = FmuInstance(built_fmus["plant"], "plant_steps", {"seabed_kind": "sinusoid", "internal_step": 0.01})
         try:
             plant.set(beta=0.1, nu=5.0)
             t = 0.0
