@@ -38,7 +38,7 @@ import numpy as np
 import scipy.linalg
 
 from .linear_model import LinearModel, heave_pitch_inertia
-from .vehicle import VehicleParams, wing_force
+from .vehicle import VehicleParams, _wing_input_terms, _wing_kernel
 
 ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
 
@@ -146,9 +146,13 @@ class NonlinearEstimatorModel:
         jac[4, 4] = self.a_f
         self._jacobian_constant = jac
 
-    def _rates(self, w: float, q: float, th: float, xf: float, beta: float) -> tuple:
-        """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f')."""
-        _xw, zw, mw = wing_force(self.vehicle, self.u0, w, beta)
+    def _rates(self, w: float, q: float, th: float, xf: float, wing_terms: tuple) -> tuple:
+        """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f').
+
+        ``wing_terms``: :func:`~auv_cosim.vehicle._wing_input_terms` of beta, computed once per held beta
+        (``_wing_kernel(_wing_input_terms(p, beta), u, w)`` is ``wing_force(p, u, w, beta)``).
+        """
+        _xw, zw, mw = _wing_kernel(wing_terms, self.u0, w)
         a00, a01, a10, a11 = self._a
         m00, m01, m10, m11 = self._minv
         return (
@@ -162,7 +166,7 @@ class NonlinearEstimatorModel:
     def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
         """dx/dt of x = (w, q, theta, k, x_f), Eqs. (26)-(27)."""
         w, q, th, _k, xf = (float(v) for v in x)
-        return np.array(self._rates(w, q, th, xf, beta))
+        return np.array(self._rates(w, q, th, xf, _wing_input_terms(self.vehicle, beta)))
 
     def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int) -> np.ndarray:
         """RK4 over ``h`` in ``substeps`` equal steps, beta held.
@@ -174,12 +178,13 @@ class NonlinearEstimatorModel:
         dt = h / substeps
         half, sixth = 0.5 * dt, dt / 6.0
         f = self._rates
+        wing = _wing_input_terms(self.vehicle, beta)
         x0, x1, x2, x3, x4 = x.tolist()
         for _ in range(substeps):
-            a0, a1, a2, a3, a4 = f(x0, x1, x2, x4, beta)
-            b0, b1, b2, b3, b4 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x4 + half * a4, beta)
-            c0, c1, c2, c3, c4 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x4 + half * b4, beta)
-            d0, d1, d2, d3, d4 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x4 + dt * c4, beta)
+            a0, a1, a2, a3, a4 = f(x0, x1, x2, x4, wing)
+            b0, b1, b2, b3, b4 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x4 + half * a4, wing)
+            c0, c1, c2, c3, c4 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x4 + half * b4, wing)
+            d0, d1, d2, d3, d4 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x4 + dt * c4, wing)
             x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
             x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
             x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -192,8 +197,9 @@ class NonlinearEstimatorModel:
         w, th = float(x[0]), float(x[2])
         jac = self._jacobian_constant.copy()
         dw = 1e-6 * max(1.0, abs(w))
-        _, zp, mp = wing_force(self.vehicle, self.u0, w + dw, beta)
-        _, zm, mm = wing_force(self.vehicle, self.u0, w - dw, beta)
+        wing = _wing_input_terms(self.vehicle, beta)
+        _, zp, mp = _wing_kernel(wing, self.u0, w + dw)
+        _, zm, mm = _wing_kernel(wing, self.u0, w - dw)
         dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
         m00, m01, m10, m11 = self._minv
         jac[0, 0] += m00 * dz + m01 * dm
@@ -321,9 +327,10 @@ class StateEstimator:
     def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
         """Gain P_prior C^T / S and the Joseph-form posterior (keeps P symmetric positive definite)."""
         gain = p_prior[:, 3] / s
-        ikc = np.eye(5)
+        ikc = _EYE5.copy()
         ikc[:, 3] -= gain
-        p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * r_d
+        # gain[:, None] * gain is np.outer(gain, gain) without its Python-level wrapper (same products)
+        p_post = ikc @ p_prior @ ikc.T + gain[:, None] * gain * r_d
         self.P = 0.5 * (p_post + p_post.T)
         return gain
 
