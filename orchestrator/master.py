@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import operator
 import os
 import sys
 import tempfile
@@ -339,6 +340,7 @@ class FmuSystem:
             s.prepare_real_arrays()
             self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
         self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
+        self._recorded = operator.itemgetter(*self.record_slots)  # one C call for the row's values
         self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
 
     @staticmethod
@@ -383,8 +385,7 @@ class FmuSystem:
         return UserError(f"doStep at t={t:g} s failed: {exc}")
 
     def row(self, t: float) -> tuple:
-        buf = self.buffer
-        return (t, *[buf[i] for i in self.record_slots])
+        return (t,) + self._recorded(self.buffer)
 
     def free(self) -> None:
         for s in self.slaves:

@@ -42,6 +42,7 @@ class RunSummary:
     equal :func:`auv_cosim.metrics.run_metrics` on the same rows exactly;
     ``rms_altitude_error`` sums e^2 row by row (numpy's mean sums pairwise),
     so it may differ from run_metrics' in the last bits (relative ~1e-15).
+    When the rows are kept, :meth:`of_rows` computes it as run_metrics does.
     """
 
     def __init__(self, columns):
@@ -63,7 +64,24 @@ class RunSummary:
 
     @property
     def rms_altitude_error(self) -> float:
+        if self._rms is not None:
+            return self._rms
         return math.sqrt(self._sum_squares / self.rows) if self.rows else math.nan
+
+    _rms = None
+
+    @classmethod
+    def of_rows(cls, columns, rows: np.ndarray) -> "RunSummary":
+        """The same figures from a ``(rows, columns)`` array, computed as run_metrics does."""
+        summary = cls(columns)
+        summary.rows = len(rows)
+        if len(rows):
+            e, beta = rows[:, summary._error], rows[:, summary._beta]
+            summary.max_abs_altitude_error = float(np.max(np.abs(e)))
+            summary.final_altitude_error = float(e[-1])
+            summary.max_abs_beta = float(np.max(np.abs(beta)))
+            summary._rms = float(np.sqrt(np.mean(np.square(e))))
+        return summary
 
 
 class _Rows:
@@ -73,7 +91,7 @@ class _Rows:
         self.columns = tuple(columns)
         self.count = 0
         self.last_time = math.nan
-        self.summary = RunSummary(self.columns)
+        self._running = RunSummary(self.columns)  # only without kept rows (a kept array gives it at the end)
         self._array = np.empty((max(1, capacity), len(self.columns))) if keep else None
 
     def add(self, row) -> None:
@@ -81,9 +99,14 @@ class _Rows:
             if self.count == len(self._array):
                 self._array = np.concatenate([self._array, np.empty_like(self._array)])
             self._array[self.count] = row
+        else:
+            self._running.add(row)
         self.count += 1
         self.last_time = row[0]
-        self.summary.add(row)
+
+    @property
+    def summary(self) -> RunSummary:
+        return self._running if self._array is None else RunSummary.of_rows(self.columns, self.results())
 
     def results(self):
         """``(rows, columns)`` array of the kept rows (a view), or ``None`` when the rows were not kept."""

@@ -40,6 +40,11 @@ def test_summary_equals_run_metrics_of_the_same_rows():
     assert s.final_altitude_error == expected["final_altitude_error"]
     assert s.max_abs_beta == expected["max_abs_beta"]
     assert s.rms_altitude_error == pytest.approx(expected["rms_altitude_error"], rel=1e-13)
+    kept = MemoryRecorder(COLUMNS)  # rows kept: the summary is computed from them as run_metrics does
+    for row in data:
+        kept.write(tuple(row))
+    assert kept.summary.rms_altitude_error == expected["rms_altitude_error"]
+    assert kept.summary.max_abs_beta == expected["max_abs_beta"] and kept.summary.rows == 400
 
 
 def test_run_without_kept_results_writes_the_same_csv(packed_ssp, tmp_path):
