@@ -7,6 +7,8 @@ Runs, in one process and one invocation (each part alone with ``--only``):
 * ``libcosim``   OSP libcosim (libcosimpy) loading the same SSP
 * ``monolithic`` auv_cosim.closed_loop.run_reference with the same parameters
 * ``pycontrol``  the same loop written with python-control (benchmarks/pycontrol_loop.py)
+* ``same_loop``  monolithic and master on fig03 (fig07 with the linear estimator): the loop python-control
+                 runs (its controller is the continuous LQG/LTR with the linear observer, not the EKF)
 * ``breakdown``  where our master's time goes (instrumented run)
 * ``memory``     peak RSS of a 1-hour vs a 100 s run, each in its own subprocess
 * ``sweep``      16-run sweep on 2 Dask workers vs serial
@@ -48,7 +50,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-PARTS = ("monolithic", "pycontrol", "master", "fmpy", "libcosim", "breakdown", "memory", "sweep")
+PARTS = ("monolithic", "pycontrol", "master", "same_loop", "fmpy", "libcosim", "breakdown", "memory", "sweep")
+#: rows of the same-loop part: our runs on the estimator of the python-control loop (the linear LQG observer)
+SAME_LOOP_ROWS = ("monolithic_lin", "master_lin")
 
 
 # ----------------------------------------------------------------------------- instrumentation
@@ -190,11 +194,11 @@ def step_statistics(timers: Timers, fmus_per_step: int = 3) -> dict:
 # ----------------------------------------------------------------------------- parts
 
 
-def bench_monolithic(cfg) -> dict:
+def bench_monolithic(cfg, scenario: str | None = None) -> dict:
     """iterate_reference (what run_reference and ``--monolithic`` run), rows kept in memory like a recorder."""
     from auv_cosim.closed_loop import SIGNAL_NAMES, iterate_reference
 
-    v = scenario_values(cfg.scenario)
+    v = scenario_values(scenario or cfg.scenario)
     best, walls = None, []
     for _ in range(cfg.repeat):
         clock = time.perf_counter
@@ -232,7 +236,7 @@ def bench_pycontrol(cfg) -> dict:
     return best
 
 
-def bench_master(cfg) -> dict:
+def bench_master(cfg, scenario: str | None = None) -> dict:
     from orchestrator.master import run_ssp
 
     best, walls = None, []
@@ -241,8 +245,8 @@ def bench_master(cfg) -> dict:
         wrap_fmpy(timers)
         try:
             started = time.perf_counter()
-            r = run_ssp(str(cfg.ssp), scenario=cfg.scenario, stop_time=cfg.stop_time, step_size=cfg.step,
-                        progress=False)
+            r = run_ssp(str(cfg.ssp), scenario=scenario or cfg.scenario, stop_time=cfg.stop_time,
+                        step_size=cfg.step, progress=False)
             wall = time.perf_counter() - started
         finally:
             timers.restore()
@@ -256,6 +260,27 @@ def bench_master(cfg) -> dict:
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
     best["wall_s"] = min(walls)  # the first run in a process also pays the imports
     return best
+
+
+def bench_same_loop(cfg) -> dict:
+    """Monolithic and master on ``--same-loop-scenario`` (fig03): the estimator python-control runs.
+
+    The python-control loop (benchmarks/pycontrol_loop.py) is the continuous
+    LQG/LTR controller of :meth:`auv_cosim.lqg.LqgDesign.controller`, i.e. the
+    *linear* observer, not the EKF of the headline scenario.  fig03 is fig07
+    with ``estimator.mode = linear``: same plant, floor and controller values
+    (checked here), so these rows compare the same closed loop.
+    """
+    head, same = scenario_values(cfg.scenario), scenario_values(cfg.same_loop_scenario)
+    for component in ("plant", "controller"):
+        if head[component] != same[component]:
+            raise ValueError(f"{cfg.same_loop_scenario} and {cfg.scenario} differ in the {component}'s parameters")
+    if same["estimator"].get("mode", "linear") != "linear":
+        raise ValueError(f"{cfg.same_loop_scenario}: estimator.mode is not linear")
+    mono, master = bench_monolithic(cfg, cfg.same_loop_scenario), bench_master(cfg, cfg.same_loop_scenario)
+    for r in (mono, master):
+        r["note"] = f"{cfg.same_loop_scenario}: {cfg.scenario} with the linear estimator (the loop python-control runs)"
+    return dict(zip(SAME_LOOP_ROWS, (mono, master)))
 
 
 def _fmpy_string_parameters():
@@ -572,12 +597,12 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     load = cfg.load_average
     p(f"load average (1 min) at start {load[0]:.2f}, at end {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     p("")
-    rows = [k for k in ("monolithic", "master", "fmpy", "libcosim", "pycontrol") if k in results]
+    rows = [k for k in ("monolithic", "master", "fmpy", "libcosim", "pycontrol") + SAME_LOOP_ROWS if k in results]
     if rows:
         p("throughput: loop = stepping and recording, without loading the FMUs (best of the repeats); wall and")
         p("process CPU time per macro step (CPU: the work done, whatever else runs on the machine); overhead =")
         p("wall time outside the FMUs' doStep (mean = total / steps; median over the macro steps, robust to load):")
-        p(f"{'run':<11}{'steps':>6}{'wall s':>8}{'loop s':>8}{'steps/s':>9}{'us/step':>9}{'median':>8}{'cpu us':>8}"
+        p(f"{'run':<15}{'steps':>6}{'wall s':>8}{'loop s':>8}{'steps/s':>9}{'us/step':>9}{'median':>8}{'cpu us':>8}"
           f"{'overhead mean':>15}{'median':>8}{'max|y-yd|':>11}")
         for k in rows:
             r = results[k]
@@ -586,7 +611,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             median_overhead = 1e6 * r.get("median_overhead_s", math.nan)
             cpu = per_step_us(r, "cpu_s") if "cpu_s" in r else math.nan
             mark = "*" if r.get("overhead_derived") else " "
-            p(f"{k:<11}{r['steps']:>6}{r['wall_s']:>8.3f}{r['loop_s']:>8.3f}{r['steps'] / r['loop_s']:>9.0f}"
+            p(f"{k:<15}{r['steps']:>6}{r['wall_s']:>8.3f}{r['loop_s']:>8.3f}{r['steps'] / r['loop_s']:>9.0f}"
               f"{per_step_us(r, 'loop_s'):>9.1f}{median:>8.1f}{cpu:>8.1f}{mean_overhead:>14.1f}{mark}"
               f"{median_overhead:>8.1f}{r.get('max_abs_altitude_error', math.nan):>11.4f}")
         p("  times in us per macro step; max|y-yd| in m over the run (Jacobi masters and the continuous loop differ)")
@@ -598,7 +623,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
                 p(f"  {k}: {results[k]['note']}")
         p("")
         p("ratios of loop time per macro step, measured in this one invocation (> 1: the first is faster):")
-        p(f"  {'':<24}{'wall':>8}{'CPU':>8}{'median wall':>13}{'end to end':>12}")
+        p(f"  {'':<28}{'wall':>8}{'CPU':>8}{'median wall':>13}{'end to end':>12}")
 
         def ratio(a, b, key):
             ra, rb = results[a], results[b]
@@ -607,15 +632,17 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             return (rb[key] / rb["steps"]) / (ra[key] / ra["steps"]) if key != "median_step_s" else rb[key] / ra[key]
 
         pairs = [("master", "fmpy"), ("master", "libcosim"), ("monolithic", "master"),
-                 ("master", "pycontrol"), ("monolithic", "pycontrol")]
+                 ("master", "pycontrol"), ("monolithic", "pycontrol"),
+                 ("master_lin", "pycontrol"), ("monolithic_lin", "pycontrol")]
         for a, b in pairs:
             if a in results and b in results:
-                p(f"  {a + ' vs ' + b:<24}{ratio(a, b, 'loop_s'):>7.2f}x{ratio(a, b, 'cpu_s'):>7.2f}x"
+                p(f"  {a + ' vs ' + b:<28}{ratio(a, b, 'loop_s'):>7.2f}x{ratio(a, b, 'cpu_s'):>7.2f}x"
                   f"{ratio(a, b, 'median_step_s'):>12.2f}x{ratio(a, b, 'wall_s'):>11.2f}x")
         targets = []
-        for a, goal in (("master", 5.0), ("monolithic", 10.0)):
+        for a, goal in (("master_lin", 5.0), ("monolithic_lin", 10.0), ("master", 5.0), ("monolithic", 10.0)):
             if a in results and "pycontrol" in results:
-                label = "co-simulation" if a == "master" else a
+                label = ("co-simulation" if a.startswith("master") else "monolithic") + (
+                    " (same loop)" if a in SAME_LOOP_ROWS else f" ({cfg.scenario}, EKF)")
                 targets.append((f"{label} >= {goal:g}x python-control", ratio(a, "pycontrol", "loop_s"),
                                 ratio(a, "pycontrol", "cpu_s"), goal))
         for other in ("fmpy", "libcosim"):
@@ -628,7 +655,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             p("targets (speed ratios: wall and CPU; overhead ratios: mean and median per step):")
             for label, first, second, goal in targets:
                 ok = (lambda v: v <= -goal) if goal < 0 else (lambda v: v >= goal)
-                p(f"  {label:<42}{first:7.2f} {'met' if ok(first) else 'NOT met':<8}{second:7.2f} "
+                p(f"  {label:<48}{first:7.2f} {'met' if ok(first) else 'NOT met':<8}{second:7.2f} "
                   f"{'met' if ok(second) else 'NOT met'}")
         p("")
     if "breakdown" in results:
@@ -692,6 +719,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--ssp", type=Path, default=REPO / "build" / "system.ssp")
     parser.add_argument("--scenario", default="fig07")
+    parser.add_argument("--same-loop-scenario", default="fig03",
+                        help="the headline scenario with the estimator python-control runs (default fig03: linear)")
     parser.add_argument("--stop-time", type=float, default=100.0)
     parser.add_argument("--step", type=float, default=0.05)
     parser.add_argument("--repeat", type=int, default=3, help="repetitions of each throughput run (best kept)")
@@ -709,15 +738,15 @@ def main(argv=None) -> int:
         return 0
     cfg.load_average = os.getloadavg()
     parts = [p for p in (cfg.only or PARTS) if p not in cfg.skip]
-    needs_ssp = {"master", "fmpy", "libcosim", "breakdown", "memory"}
+    needs_ssp = {"master", "same_loop", "fmpy", "libcosim", "breakdown", "memory"}
     if not cfg.sweep_monolithic:
         needs_ssp.add("sweep")
     if needs_ssp & set(parts) and not cfg.ssp.is_file():
         print(f"{cfg.ssp} not found: run 'auv-cosim build' first (parts needing it will fail)", file=sys.stderr)
     results, errors = {}, {}
     # breakdown before libcosim: libcosim's derived overhead uses the crossing cost measured here.
-    order = [p for p in ("monolithic", "pycontrol", "master", "fmpy", "breakdown", "libcosim", "memory", "sweep")
-             if p in parts]
+    order = [p for p in ("monolithic", "pycontrol", "master", "same_loop", "fmpy", "breakdown", "libcosim", "memory",
+                         "sweep") if p in parts]
     for part in order:
         started = time.perf_counter()
         print(f"[{part}] running ...", file=sys.stderr, flush=True)
@@ -726,6 +755,8 @@ def main(argv=None) -> int:
                 b = results.get("breakdown")
                 crossing = b["crossing_median_s_per_call"] if b else None
                 results[part] = bench_libcosim(cfg, crossing)
+            elif part == "same_loop":
+                results.update(bench_same_loop(cfg))
             else:
                 results[part] = globals()[f"bench_{part}"](cfg)
         except Exception as exc:  # noqa: BLE001 - a peer tool failing must not stop the others
