@@ -29,6 +29,10 @@ class AuvEstimator(ComponentSlave):
         ("x_f_hat", "1", "estimated disturbance-model state", 0.0),
         ("f_hat", "rad/s", "estimated disturbance f_hat = C_f x_f_hat", 0.0),
         ("innovation", "m", "measurement minus predicted k of the last update", 0.0),
+        # Innovation gate (docs/faults.md); counts as Reals like every output of the adapter.
+        ("normalised_innovation", "1", "innovation / sqrt(S) of the last valid sample (0 without one)", 0.0),
+        ("rejected_count", "1", "samples rejected by the innovation gate so far", 0.0),
+        ("invalid_count", "1", "steps without a valid altimeter sample so far", 0.0),
     )
 
     @classmethod
@@ -50,4 +54,7 @@ class AuvEstimator(ComponentSlave):
             "x_f_hat": float(x_f),
             "f_hat": estimator.f_hat,
             "innovation": float(estimator.innovation),
+            "normalised_innovation": float(estimator.normalised_innovation),
+            "rejected_count": float(estimator.rejected_count),
+            "invalid_count": float(estimator.invalid_count),
         }
