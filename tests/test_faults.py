@@ -293,3 +293,20 @@ def test_cosimulation_of_the_combined_faults_equals_the_reference(packed_ssp):
     # The faults are active in this window: the 2 s dropout at the start holds the measurement.
     held = ref["altitude_deviation"][1:40]
     assert np.all(held == held[0])
+
+
+@pytest.mark.slow
+def test_estimator_fmu_counts_invalid_and_rejected_samples(built_fmus):
+    from fmu_helpers import FmuInstance
+
+    est = FmuInstance(built_fmus["estimator"], "estimator", {"mode": "linear"})
+    lib = make_estimator({"mode": "linear"})
+    try:
+        for k, (y, valid) in enumerate([(0.1, 1.0), (0.0, 0.0), (50.0, 1.0), (0.2, 1.0)]):
+            est.set(altitude_deviation=y, beta=0.01, altitude_valid=valid)
+            est.fmu.doStep(k * H, H)
+            lib.step(H, 0.01, y, bool(valid))
+        counts = est.get("invalid_count", "rejected_count", "normalised_innovation", "k_hat")
+        assert counts == [1.0, 1.0, lib.normalised_innovation, lib.x_hat[3]]
+    finally:
+        est.close()
