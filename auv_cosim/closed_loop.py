@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .faults import RunStopped, check_collision, check_finite
+from .faults import RunStopped, check_collision, check_finite, check_model_domain
 from .parameters import make_controller, make_estimator, make_plant
 
 #: Recorded signals: (column, unit, description); the CSV and the master use these names.
@@ -96,6 +96,7 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
     def checked(r):
         yield r
         check_finite(_ROW_OWNER, _ROW_NAMES, r, r[0])
+        check_model_domain(r[0], plant.u)
         if stop_at_collision:
             check_collision(r[0], plant.x_c, plant.altitude)
 

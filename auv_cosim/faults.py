@@ -13,10 +13,11 @@ Every fault is off by default, and the fault generator is separate from the
 noise generator, so a run without faults is bit-identical to one made before
 faults existed.  See ``docs/faults.md``.
 
-The checks :func:`check_collision` and :func:`check_finite` are called once
-per communication step by the reference loop and by the master; they raise a
-:class:`RunStopped` subclass that the command line turns into exit code 3
-(collision) or 4 (divergence).
+The checks :func:`check_collision`, :func:`check_model_domain` and
+:func:`check_finite` are called once per communication step by the reference
+loop and by the master; they raise a :class:`RunStopped` subclass that the
+command line turns into exit code 3 (collision) or 4 (divergence, including
+leaving the model's domain u > 0).
 """
 
 from __future__ import annotations
@@ -167,6 +168,29 @@ class NonFiniteSignal(RunStopped):
         self.component = component
         self.variable = variable
         self.value = value
+
+
+class ModelDomainExit(RunStopped):
+    """The vehicle left the domain where the model of Section 2 holds (u > 0)."""
+
+    def __init__(self, time: float | None, u: float):
+        at = "" if time is None else f" at t={time:.6g} s"
+        super().__init__(
+            f"divergence: surge speed u={u:.6g} m/s <= 0{at}; the vehicle model holds for u > 0 only "
+            "(Section 2: the drag u D_h of Eq. 1 and J_p = u/|nu D_p| of Eq. 5)",
+            time,
+        )
+        self.u = u
+
+
+def check_model_domain(time: float | None, u: float) -> None:
+    """Raise :class:`ModelDomainExit` when the surge speed ``u`` (m/s) is <= 0.
+
+    With u <= 0 the drag term u D_h of Eq. (1) feeds energy in and the run
+    blows up to NaN a second or so later; stopping here names the cause.
+    """
+    if u <= 0.0:
+        raise ModelDomainExit(time, u)
 
 
 def check_collision(time: float | None, x: float, altitude: float) -> None:

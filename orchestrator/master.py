@@ -342,6 +342,7 @@ class FmuSystem:
         self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
         self._recorded = operator.itemgetter(*self.record_slots)  # one C call for the row's values
         self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
+        self.u_slot = slot[SIGNAL_SOURCES["u"]]
 
     @staticmethod
     def _call(slave, what, function, *args, **kwargs):
@@ -453,13 +454,15 @@ def _progress_bar(total: int, enabled):
 #: Component of each column, for the divergence message of :func:`auv_cosim.faults.check_finite`.
 _COLUMN_OWNER = {"time": "master", **{column: component for column, (component, _v) in SIGNAL_SOURCES.items()}}
 _X_COLUMN = COLUMNS.index("x_c")
+_U_COLUMN = COLUMNS.index("u")
 
 
 def _check_row_health(row: tuple) -> None:
-    """Raise :class:`auv_cosim.faults.RunStopped` on a NaN/Inf or a true altitude <= 0 (the reference's checks)."""
-    from auv_cosim.faults import check_collision, check_finite
+    """Raise :class:`auv_cosim.faults.RunStopped` on a NaN/Inf, u <= 0 or a true altitude <= 0 (the reference's checks)."""
+    from auv_cosim.faults import check_collision, check_finite, check_model_domain
 
     check_finite(_COLUMN_OWNER, COLUMNS, row, row[0])
+    check_model_domain(row[0], row[_U_COLUMN])
     check_collision(row[0], row[_X_COLUMN], row[_ALTITUDE_COLUMN])
 
 
@@ -480,7 +483,7 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
         _check_row_health(first)
     except RunStopped as exc:
         raise _stopped_error(exc) from None
-    buf, altitude_slot = fmus.buffer, fmus.altitude_slot
+    buf, altitude_slot, u_slot = fmus.buffer, fmus.altitude_slot, fmus.u_slot
     chunk = max(1, n // 200)
     for k in range(n):
         t = k * h
@@ -492,7 +495,7 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
             interrupt.check()
             raise fmus.failure(exc, t) from None
         k1 = k + 1
-        healthy = buf[altitude_slot] > 0.0 and math.isfinite(sum(buf))
+        healthy = buf[altitude_slot] > 0.0 and buf[u_slot] > 0.0 and math.isfinite(sum(buf))
         if k1 % every == 0 or k1 == n or not healthy:
             row = fmus.row(k1 * h)
             recorder.write(row)
@@ -531,7 +534,7 @@ def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, in
                 raise KeyboardInterrupt
             # The reference stamps (k + 1) * step as well; recompute to be sure of t_k = k h.
             row = (k * settings.step_size,) + tuple(float(v) for v in row[1:])
-            healthy = row[_ALTITUDE_COLUMN] > 0.0 and math.isfinite(sum(row))
+            healthy = row[_ALTITUDE_COLUMN] > 0.0 and row[_U_COLUMN] > 0.0 and math.isfinite(sum(row))
             if k % every == 0 or k == n or not healthy:
                 recorder.write(row)
             if bar is not None and k and k % chunk == 0:
