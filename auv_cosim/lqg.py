@@ -47,20 +47,6 @@ class DesignParams:
 
 
 @dataclass(frozen=True)
-class LqgDesign:
-    """Result of :func:`lqg_ltr_design`."""
-
-    model: LinearModel
-    params: DesignParams
-    K: np.ndarray  #: state-feedback gain, beta = K x_hat (1 x 5)
-    M: np.ndarray  #: observer gain (5 x 1)
-    P: np.ndarray  #: control Riccati solution (Eq. 21)
-    S: np.ndarray  #: filter Riccati solution (Eq. 23)
-    Q_o: np.ndarray  #: process-noise intensity used for the filter
-    R_o: float  #: measurement-noise intensity used for the filter
-
-
-@dataclass(frozen=True)
 class LoopMargins:
     """Stability margins of a loop broken at the plant input (the wing angle beta).
 
