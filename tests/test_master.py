@@ -97,7 +97,8 @@ def test_master_overhead_per_step_is_small(packed_ssp, tmp_path):
         inside = 0.0
         for s in fmus.slaves:  # time the FMU calls themselves through thin wrappers
             fmu = s.fmu
-            for name in ("setReal", "doStep", "getReal"):
+            # the master calls fmi2SetReal/fmi2GetReal on preallocated arrays (setReal/getReal: fmpy's wrappers)
+            for name in ("setReal", "doStep", "getReal", "fmi2SetReal", "fmi2GetReal"):
                 original = getattr(fmu, name)
 
                 def timed(*a, _f=original, **kw):
