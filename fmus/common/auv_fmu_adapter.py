@@ -170,13 +170,7 @@ class ComponentSlave(Fmi2Slave):
             ),
             nested=False,
         )
-        registered = set()
         for name, typ, _default, _unit, description in self.lib.parameters.SCHEMAS[self.component]:
-            # A name listed twice in a schema (controller: beta_max is also a
-            # vehicle coefficient) is one value in coerce(), so one variable here.
-            if name in registered:
-                continue
-            registered.add(name)
             var_class = {float: Real, int: Integer, str: String}[typ]
             self.register_variable(
                 var_class(
