@@ -108,7 +108,7 @@ def plot_curves(curves: DesignCurves, path: str | os.PathLike, title: str | None
     ax.set_xlabel("frequency (rad/s)")
     ax.set_ylabel("|C(jw)| (dB re 1 rad/m)")
     name = "LQG/LTR" if curves.kind == "lqg_ltr" else "FW-LQG"
-    ax.set_title(title or f"{name} controller magnitude, {curves.parameter} varied")
+    ax.set_title(title or f"{name} controller magnitude, {curves.parameter} varied", fontsize="medium", wrap=True)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
