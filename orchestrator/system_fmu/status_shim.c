@@ -79,12 +79,45 @@ static fmi2Status checked(fmi2Component c, fmi2Status status)
 EXPORT const char* fmi2GetTypesPlatform(void) { FORWARD(const char*, fmi2GetTypesPlatform); return p ? p() : "default"; }
 EXPORT const char* fmi2GetVersion(void) { FORWARD(const char*, fmi2GetVersion); return p ? p() : "2.0"; }
 
+/*
+ * pythonfmu 0.7 keeps its interpreter state in a global std::shared_ptr that
+ * fmi2Instantiate fills.  At process exit the C++ static destructor of that
+ * global frees its control block first, then the library's fini function
+ * finalizePythonInterpreter() resets the same (dangling) shared_ptr: an atomic
+ * decrement at offset 8 of the freed 128-byte block (valgrind: "Invalid read of
+ * size 4 ... in finalizePythonInterpreter ... 8 bytes inside a block of size 128
+ * free'd").  In a free chunk that word is glibc's bk pointer unless the chunk sat
+ * in the tcache, hence the occasional "corrupted double-linked list" abort.
+ * When the host is a Python process (Py_IsInitialized() true before the first
+ * instantiation) that state owns nothing (it neither initialised nor will
+ * finalise Python), so the shim resets the global right after each
+ * fmi2Instantiate; at exit both the destructor and the fini function then find
+ * it empty.  In a host without Python the state owns the interpreter and is left alone.
+ */
+static int host_python_checked = 0, host_python = 0;
+
+static void release_pythonfmu_state(void)
+{
+    if (!host_python_checked) {
+        int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+        host_python = is_initialized && is_initialized();
+        host_python_checked = 1;
+    }
+    if (!host_python) return;
+    void (*finalize)(void) = (void (*)(void))symbol("finalizePythonInterpreter");
+    if (finalize) finalize();
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                                      const void* functions, fmi2Boolean visible, fmi2Boolean logging)
 {
     FORWARD(fmi2Component, fmi2Instantiate);
     (void)logging; /* pythonfmu drops every message while logging is off; errors must reach the host */
-    return p ? p(name, type, guid, resources, functions, visible, 1) : NULL;
+    if (!p) return NULL;
+    if (!host_python_checked) release_pythonfmu_state(); /* decides host_python before pythonfmu can start Python */
+    fmi2Component c = p(name, type, guid, resources, functions, visible, 1);
+    release_pythonfmu_state();
+    return c;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) { FORWARD(void, fmi2FreeInstance); if (p) p(c); }
