@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .atomic import write_atomically
+
 from .fwlqg import FrequencyWeights, fw_lqg_design
 from .lqg import DesignParams, lqg_ltr_design
 from .vehicle import VehicleParams
@@ -112,15 +114,5 @@ def plot_curves(curves: DesignCurves, path: str | os.PathLike, title: str | None
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    suffix = os.path.splitext(path)[1] or ".png"
-    # A plain open (not mkstemp) so the file gets the usual umask permissions.
-    tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}{suffix}")
-    try:
-        fig.savefig(tmp, format=suffix.lstrip("."))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    fmt = (os.path.splitext(os.fspath(path))[1] or ".png").lstrip(".")
+    write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt))

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+from auv_cosim.atomic import write_atomically
+
 from .errors import UserError
 
 FORMATS = ("png", "pdf", "svg")
@@ -64,15 +66,8 @@ def plot_run(results: dict, path: str, title: str = "") -> str:
         ax.grid(True, lw=0.3)
     if title:
         fig.suptitle(title)
-    directory = os.path.dirname(os.path.abspath(path))
-    tmp = path + ".tmp"
     try:
-        os.makedirs(directory, exist_ok=True)
-        fig.savefig(tmp, format=fmt, dpi=110)
-        os.replace(tmp, path)
+        write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110))
     except OSError as exc:
         raise UserError(f"cannot write the plot {path}: {exc.strerror or exc}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path

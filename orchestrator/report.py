@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auv_cosim.atomic import write_atomically
 from auv_cosim.metrics import DEFAULT_BAND, METRIC_UNITS, run_metrics
 from auv_cosim.scenarios import DEFAULT_DIRECTORY, load_scenarios
 
@@ -186,30 +187,15 @@ def run_matrix(scenarios: dict, stop_time: float = DEFAULT_STOP_TIME, step: floa
 # ---------------------------------------------------------------------------------------------- plotting
 
 def _atomic_savefig(fig, path: str) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=80, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
 
 
 def _atomic_write_text(path: str, text: str) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+    def write(tmp):
+        with open(tmp, "w", newline="") as fh:
             fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    write_atomically(path, write)
 
 
 #: Controller-magnitude families drawn on the page: (paper figure, kind, parameter, values).

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from auv_cosim.atomic import write_atomically
 from auv_cosim.parameters import DESIGN_SCHEMA, SCHEMAS, coerce
 
 COMPONENTS = ("plant", "estimator", "controller")
@@ -359,20 +360,8 @@ def write_trajectory(path: Path, results: dict) -> str:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.table({k: np.asarray(v, dtype=float) for k, v in results.items() if np.ndim(v) == 1})
-    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+    write_atomically(path, lambda tmp: pq.write_table(table, tmp))
     return str(path)
-
-
-def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # --------------------------------------------------------------------------- table
@@ -418,7 +407,7 @@ class ResultTable:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         frame = pd.DataFrame(self.rows)
-        _atomic(self.path, lambda tmp: frame.to_parquet(tmp, engine="pyarrow", index=False))
+        write_atomically(self.path, lambda tmp: frame.to_parquet(tmp, engine="pyarrow", index=False))
         self._dirty = False
         self._last_flush = time.monotonic()
 
@@ -593,7 +582,7 @@ def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic(path, lambda tmp: fig.savefig(tmp))
+    write_atomically(path, lambda tmp: fig.savefig(tmp))
     plt.close(fig)
     return path
 

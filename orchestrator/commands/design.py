@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
+from auv_cosim.atomic import write_atomically
 from ..errors import UserError
 
 EPILOG = """\
@@ -206,13 +206,9 @@ def _write_atomic(path: Path, text: str) -> None:
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.exists():
         raise UserError(f"--output {path}: directory {directory} does not exist")
-    # A plain open (not mkstemp) so the file gets the usual umask permissions.
-    tmp = directory / f".{path.name}.tmp-{os.getpid()}"
-    try:
+
+    def write(tmp):
         with open(tmp, "w") as fh:
             fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+
+    write_atomically(path, write)
