@@ -45,7 +45,12 @@ import traceback
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread for every row (as the auv-cosim CLI sets): the loops multiply 5x5 matrices, where
+# OpenBLAS's worker threads only spin and make process CPU time twice the wall time.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
@@ -74,12 +79,32 @@ class Timers:
         """Median wall time of one call (s): robust to the other processes of a shared machine."""
         return float(np.median(self.durations[key])) if self.durations[key] else 0.0
 
-    def wrap(self, owner, attribute: str, key: str, first_only: bool = False):
-        own = isinstance(owner, type) and attribute in owner.__dict__
-        original = getattr(owner, attribute)
+    def timed(self, original, key: str):
+        """``original`` wrapped to add its wall time to ``key`` (and stamp the first call)."""
         total, calls, first, clock = self.total, self.calls, self.first, time.perf_counter
         first_cpu, cpu_clock = self.first_cpu, time.process_time
         durations, starts = self.durations[key].append, self.starts[key].append
+
+        def timed(*args, **kwargs):
+            started = clock()
+            if key not in first:
+                first[key] = started
+                first_cpu[key] = cpu_clock()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                elapsed = clock() - started
+                total[key] += elapsed
+                calls[key] += 1
+                durations(elapsed)
+                starts(started)
+        return timed
+
+    def wrap(self, owner, attribute: str, key: str, first_only: bool = False):
+        own = isinstance(owner, type) and attribute in owner.__dict__
+        original = getattr(owner, attribute)
+        first, clock = self.first, time.perf_counter
+        first_cpu, cpu_clock = self.first_cpu, time.process_time
 
         # functools.wraps keeps the signature: fmpy derives the ctypes argtypes of fmi2* from the annotations
         if first_only:  # just stamp the first call (cheap)
@@ -91,21 +116,7 @@ class Timers:
                 return original(*args, **kwargs)
             setattr(owner, attribute, stamped)
         else:
-            @functools.wraps(original)
-            def timed(*args, **kwargs):
-                started = clock()
-                if key not in first:
-                    first[key] = started
-                    first_cpu[key] = cpu_clock()
-                try:
-                    return original(*args, **kwargs)
-                finally:
-                    elapsed = clock() - started
-                    total[key] += elapsed
-                    calls[key] += 1
-                    durations(elapsed)
-                    starts(started)
-            setattr(owner, attribute, timed)
+            setattr(owner, attribute, functools.wraps(original)(self.timed(original, key)))
         # a class attribute inherited from a base is restored by deleting the override
         self._undo.append((owner, attribute, original if own or not isinstance(owner, type) else None))
 
@@ -119,15 +130,33 @@ class Timers:
 
 
 def wrap_fmpy(timers: Timers, full: bool = False):
-    """Time FMU2Slave.doStep (and fmi2SetReal/fmi2GetReal with ``full``); stamp the first terminate."""
+    """Time FMU2Slave.doStep (and fmi2SetReal/fmi2GetReal with ``full``); stamp the first terminate.
+
+    Also times the same calls of our master, which calls the ctypes functions
+    of ``FMU2Slave.dll`` directly (its step plan, :meth:`FmuSystem._step_plan`).
+    """
     from fmpy.fmi2 import FMU2Slave
+
+    from orchestrator.master import FmuSystem
 
     timers.wrap(FMU2Slave, "doStep", "doStep")
     timers.wrap(FMU2Slave, "terminate", "terminate", first_only=True)
     if full:
-        # our master calls fmi2SetReal/fmi2GetReal on preallocated arrays (fmpy's setReal/getReal call them too)
+        # fmpy's setReal/getReal call fmi2SetReal/fmi2GetReal
         timers.wrap(FMU2Slave, "fmi2SetReal", "setReal")
         timers.wrap(FMU2Slave, "fmi2GetReal", "getReal")
+    original_plan = FmuSystem._step_plan
+
+    def timed_plan(s):
+        (component, set_real, in_vrs, n_in, in_values, in_src, do_step, get_real, out_vrs, n_out,
+         out_values, lo, hi) = original_plan(s)
+        if full:
+            set_real, get_real = timers.timed(set_real, "setReal"), timers.timed(get_real, "getReal")
+        return (component, set_real, in_vrs, n_in, in_values, in_src, timers.timed(do_step, "doStep"), get_real,
+                out_vrs, n_out, out_values, lo, hi)
+
+    FmuSystem._step_plan = staticmethod(timed_plan)
+    timers._undo.append((FmuSystem, "_step_plan", staticmethod(original_plan)))
 
 
 def wrap_python_do_step(timers: Timers):

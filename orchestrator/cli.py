@@ -11,7 +11,13 @@ import importlib
 import os
 import sys
 
-from .errors import UserError
+# One BLAS thread (unless the user chose otherwise): the library multiplies 5x5 matrices, where OpenBLAS's
+# worker threads only spin, a second core busy for nothing (process CPU time twice the wall time with them).
+# Set before numpy is first imported; Dask's workers get the same from its nanny (pre-spawn-environ).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+from .errors import UserError  # noqa: E402
 
 #: Verbs in the order ``--help`` lists them; module names in orchestrator.commands.
 COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "sweep")

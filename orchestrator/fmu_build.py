@@ -197,10 +197,11 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
             )
             units = variable_units(slave_class, lib)
             _rewrite_member(tmp_fmu, "modelDescription.xml", lambda xml: add_units(xml, units))
-            # pythonfmu cannot return fmi2Error; the shim maps the adapter's fmi_status = 3 to it.
+            # pythonfmu cannot return fmi2Error; the shim maps the adapter's fmi_status = 3 to it.  The
+            # adapter's setters only store values (doStep checks them), so the shim skips the flag after a set.
             from orchestrator.system_fmu.status_shim import install_status_shim
 
-            install_status_shim(tmp_fmu, slave_class.__name__)
+            install_status_shim(tmp_fmu, slave_class.__name__, setters_refuse=False)
             fd, tmp_dest = tempfile.mkstemp(suffix=".fmu", dir=out_dir)
             os.close(fd)
             shutil.copyfile(tmp_fmu, tmp_dest)

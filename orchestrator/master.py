@@ -359,21 +359,40 @@ class FmuSystem:
     def step(self, t: float, h: float) -> None:
         """One Gauss-Seidel step [t, t + h]: each slave's inputs from the latest outputs, step, read outputs."""
         buf = self.buffer
-        s = None
-        try:
-            # fmi2SetReal/fmi2GetReal on the preallocated arrays; fmpy raises FMICallException on a status
-            # above fmi2Warning, as its setReal/getReal do.
-            for s in self.slaves:
-                fmu = s.fmu
-                if s.in_vrs:
-                    s.in_values[:] = [buf[i] for i in s.in_src]
-                    fmu.fmi2SetReal(fmu.component, s.in_vr_array, len(s.in_vrs), s.in_values)
-                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-                fmu.fmi2GetReal(fmu.component, s.out_vr_array, len(s.out_vrs), s.out_values)
-                buf[s.out_lo:s.out_hi] = s.out_values[:]  # [:] is a list: 1.1 us vs 3.3 us iterating ctypes
-        except Exception:
-            self.failed = s  # for failure(): which FMU refused
-            raise
+        plan = self._plan
+        if plan is None:
+            plan = self._plan = [self._step_plan(s) for s in self.slaves]
+        for k, (component, set_real, in_vrs, n_in, in_values, in_src, do_step, get_real, out_vrs, n_out,
+                out_values, lo, hi) in enumerate(plan):
+            # fmpy's ctypes functions for the instance, called directly on preallocated arrays: fmpy's
+            # wrappers (setReal/getReal/doStep, each through FMU2Slave._call) cost 1-3 us per call more.
+            if n_in:
+                in_values[:] = [buf[i] for i in in_src]
+                status = set_real(component, in_vrs, n_in, in_values)
+                if status > 1:
+                    self._refused(k, "fmi2SetReal", status)
+            status = do_step(component, t, h, 1)
+            if status > 1:
+                self._refused(k, "fmi2DoStep", status)
+            status = get_real(component, out_vrs, n_out, out_values)
+            if status > 1:
+                self._refused(k, "fmi2GetReal", status)
+            buf[lo:hi] = out_values[:]  # [:] is a list: 1.1 us vs 3.3 us iterating ctypes
+
+    _plan = None
+
+    @staticmethod
+    def _step_plan(s) -> tuple:
+        functions = s.fmu.dll  # fmpy set argtypes/restype on these ctypes functions when it loaded them
+        return (s.fmu.component, functions.fmi2SetReal, s.in_vr_array, len(s.in_vrs), s.in_values, s.in_src,
+                functions.fmi2DoStep, functions.fmi2GetReal, s.out_vr_array, len(s.out_vrs), s.out_values,
+                s.out_lo, s.out_hi)
+
+    def _refused(self, k: int, function: str, status: int):
+        from fmpy.fmi1 import FMICallException
+
+        self.failed = self.slaves[k]  # for failure(): which FMU refused
+        raise FMICallException(function=function, status=status)
 
     failed = None
 

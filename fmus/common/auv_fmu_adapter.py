@@ -32,6 +32,7 @@ import importlib
 import importlib.util
 import json
 import math
+import operator
 import pickle
 import sys
 from pathlib import Path
@@ -159,6 +160,7 @@ class ComponentSlave(Fmi2Slave):
         self.model = None
         self.failure: str | None = None
         self.fmi_status = STATUS_OK
+        self._input_names = tuple(name for name, *_ in self.inputs)
         self.register_variable(
             Integer(
                 STATUS_VARIABLE,
@@ -211,34 +213,69 @@ class ComponentSlave(Fmi2Slave):
             )
 
     # -- Real values by value reference -------------------------------------------------
-    # pythonfmu 0.7.0's Fmi2Slave.get_real/set_real look each reference up in self.vars and check its
-    # type on every call; the getters and setters of the Real variables are fixed once registered, so
-    # they are looked up once.  A reference that is not a Real falls back to pythonfmu's (TypeError).
-    _real_getters = None
-    _real_setters = None
+    # pythonfmu 0.7.0's Fmi2Slave.get_real/set_real look each reference up in self.vars, check its type
+    # and call a lambda per value on every call.  A master asks for the same references every step, so
+    # each distinct list of references gets one reader/writer, built on first use: inputs and outputs
+    # live in self.values, so all-value lists are one operator.itemgetter call over that dict.  A list
+    # with other references (parameters) uses the per-variable getters; a non-Real falls back to
+    # pythonfmu's own methods (TypeError, as before).
+    _real_readers = None
+    _real_writers = None
 
     def _real_accessors(self):
+        self._real_readers, self._real_writers = {}, {}
         self._real_getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
         self._real_setters = {vr: v.setter for vr, v in self.vars.items() if isinstance(v, Real) and v.setter}
+        inputs, outputs = [name for name, *_ in self.inputs], [name for name, *_ in self.outputs]
+        self._value_names = {vr: v.name for vr, v in self.vars.items() if v.name in inputs + outputs}
+        self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in inputs}
+
+    def _real_reader(self, vrs: tuple):
+        names = [self._value_names.get(vr) for vr in vrs]
+        if None in names:
+            getters = [self._real_getters[vr] for vr in vrs]  # KeyError: not a Real
+            return lambda: [float(g()) for g in getters]
+        if len(names) == 1:
+            name = names[0]
+            return lambda: [self.values[name]]
+        pick = operator.itemgetter(*names)
+        return lambda: list(pick(self.values))
+
+    def _real_writer(self, vrs: tuple):
+        names = [self._input_vrs.get(vr) for vr in vrs]  # outputs have no setter (TypeError, as in pythonfmu)
+        if None in names:
+            setters = [self._real_setters[vr] for vr in vrs]  # KeyError: not a settable Real
+
+            def write(values):
+                for setter, value in zip(setters, values):
+                    setter(value)
+
+            return write
+        return lambda values: self.values.update(zip(names, values))
 
     def get_real(self, vrs):
-        if self._real_getters is None:
+        if self._real_readers is None:
             self._real_accessors()
-        getters = self._real_getters
-        try:
-            return [float(getters[vr]()) for vr in vrs]
-        except KeyError:
-            return super().get_real(vrs)
+        key = tuple(vrs)
+        read = self._real_readers.get(key)
+        if read is None:
+            try:
+                read = self._real_readers[key] = self._real_reader(key)
+            except KeyError:
+                return super().get_real(vrs)
+        return read()
 
     def set_real(self, vrs, values):
-        if self._real_setters is None:
+        if self._real_writers is None:
             self._real_accessors()
-        setters = self._real_setters
-        try:
-            for vr, value in zip(vrs, values):
-                setters[vr](value)
-        except KeyError:
-            super().set_real(vrs, values)
+        key = tuple(vrs)
+        write = self._real_writers.get(key)
+        if write is None:
+            try:
+                write = self._real_writers[key] = self._real_writer(key)
+            except KeyError:
+                return super().set_real(vrs, values)
+        write(values)
 
     def _load_start_values(self) -> dict:
         # The built FMU carries the values in a resource file, so that
@@ -294,11 +331,12 @@ class ComponentSlave(Fmi2Slave):
         if not (math.isfinite(step_size) and step_size > 0.0):
             self._error(f"{self.instance_name}: communication step {step_size!r} s must be finite and > 0")
             return False
-        for name, *_ in self.inputs:
-            value = self.values[name]
-            if not math.isfinite(value):
-                self._error(f"{self.instance_name}: input {name}={value!r} is not a finite number")
-                return False
+        values = self.values
+        if not math.isfinite(sum(values[name] for name in self._input_names)):  # one check for all inputs
+            for name in self._input_names:
+                if not math.isfinite(values[name]):
+                    self._error(f"{self.instance_name}: input {name}={values[name]!r} is not a finite number")
+                    return False
         try:
             self.advance(step_size)
             self.values.update(self.read_outputs(self.model))

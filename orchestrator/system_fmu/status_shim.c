@@ -9,7 +9,8 @@
  * each one to the pythonfmu library next to it (<this file's name without .so>
  * + "_pythonfmu.so") and, after a call that runs Python code and returned
  * fmi2OK or fmi2Discard, reads value reference 0: 3 turns the result into
- * fmi2Error.  pythonfmu also drops every log message while debug logging is
+ * fmi2Error (after fmi2DoStep only when it returned fmi2Discard; after the
+ * setters not at all when compiled with -DSETTERS_NEVER_REFUSE).  pythonfmu also drops every log message while debug logging is
  * off, so the shim keeps it on (the slave logs errors only, which FMI wants
  * reported anyway).  Everything else passes through unchanged.
  */
@@ -142,9 +143,17 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) { FORWARD(fmi2Status, fmi2Reset); r
 #define GETTER(T, name) \
     EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T value[]) \
     { FORWARD(fmi2Status, name); return p ? p(c, vr, n, value) : 4; }
+/* SETTERS_NEVER_REFUSE (the component FMUs: values are checked at fmi2DoStep, never in a setter) skips reading
+ * the flag after each set, one Python call less per fmi2SetReal. */
+#ifdef SETTERS_NEVER_REFUSE
+#define SETTER(T, name) \
+    EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T value[]) \
+    { FORWARD(fmi2Status, name); return p ? p(c, vr, n, value) : 4; }
+#else
 #define SETTER(T, name) \
     EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T value[]) \
     { FORWARD(fmi2Status, name); return p ? checked(c, p(c, vr, n, value)) : 4; }
+#endif
 
 GETTER(fmi2Real, fmi2GetReal)
 GETTER(fmi2Integer, fmi2GetInteger)
@@ -175,8 +184,15 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueR
                                                const fmi2Integer order[], fmi2Real value[])
 { FORWARD(fmi2Status, fmi2GetRealOutputDerivatives); return p ? p(c, vr, n, order, value) : 4; }
 
+/* The slaves reset fmi_status on entering do_step and return False (fmi2Discard) on every refusal, so an
+ * fmi2OK step carries no error: the flag is read only after fmi2Discard (one Python call less per step). */
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
-{ FORWARD(fmi2Status, fmi2DoStep); return p ? checked(c, p(c, t, h, no_set_prior)) : 4; }
+{
+    FORWARD(fmi2Status, fmi2DoStep);
+    if (!p) return 4;
+    fmi2Status status = p(c, t, h, no_set_prior);
+    return status == 2 ? checked(c, status) : status;
+}
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD(fmi2Status, fmi2CancelStep); return p ? p(c) : 4; }
 
 EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status* v)

@@ -23,25 +23,30 @@ from orchestrator.errors import UserError
 SOURCE = Path(__file__).with_name("status_shim.c")
 
 
-def compile_shim(out: Path) -> Path:
-    """Compile the shim into the shared library ``out`` with ``$CC`` (default ``cc``)."""
+def compile_shim(out: Path, setters_refuse: bool = True) -> Path:
+    """Compile the shim into the shared library ``out`` with ``$CC`` (default ``cc``).
+
+    ``setters_refuse=False`` is for slaves whose setters never flag an error
+    (values are checked at doStep): the shim then does not read the flag after
+    fmi2SetReal and friends, one Python call less each.
+    """
     compiler = os.environ.get("CC", "cc")
     if shutil.which(compiler) is None:
         raise UserError(f"building system.ssp needs a C compiler for the FMU status shim: {compiler!r} not found "
                         "(install gcc or set CC)")
     cmd = [compiler, "-std=gnu11", "-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-o", str(out), str(SOURCE),
-           "-ldl", "-lpthread"]
+           "-ldl", "-lpthread"] + ([] if setters_refuse else ["-DSETTERS_NEVER_REFUSE"])
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise UserError(f"compiling {SOURCE.name} failed: {done.stderr.strip().splitlines()[-1:]}")
     return out
 
 
-def install_status_shim(fmu: Path, model_identifier: str) -> None:
-    """Rewrite ``fmu`` (atomically) with the shim as its linux64 library."""
+def install_status_shim(fmu: Path, model_identifier: str, setters_refuse: bool = True) -> None:
+    """Rewrite ``fmu`` (atomically) with the shim as its linux64 library (``setters_refuse``: see compile_shim)."""
     library = f"binaries/linux64/{model_identifier}.so"
     with tempfile.TemporaryDirectory(prefix="status_shim_") as tmp:
-        shim = compile_shim(Path(tmp) / "shim.so")
+        shim = compile_shim(Path(tmp) / "shim.so", setters_refuse)
         fd, tmp_fmu = tempfile.mkstemp(suffix=".fmu", dir=fmu.parent)
         os.close(fd)
         try:
