@@ -37,17 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from ._jit import jit
 from .linear_model import LinearModel, heave_pitch_inertia
 from .vehicle import VehicleParams, _wing_input_terms, _wing_kernel
 
 ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
-
-# Read-only constants of the full-EKF covariance step (np.eye(5) and np.eye(5) / 2.0).
-_EYE5 = np.eye(5)
-_HALF_EYE5 = np.eye(5) / 2.0
-_EYE5.flags.writeable = False
-_HALF_EYE5.flags.writeable = False
-
 
 def van_loan_discretisation(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = e^{A h} and Q_d = int_0^h e^{A s} Q e^{A^T s} ds by Van Loan's method."""
@@ -122,6 +116,102 @@ class GatingParams:
                              " must be an integer >= 1")
 
 
+@jit
+def estimator_rates(c: tuple, w: float, q: float, th: float, xf: float, wing: tuple) -> tuple:
+    """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f') of the EKF model.
+
+    ``c``: :attr:`NonlinearEstimatorModel.constants`; ``wing``: the held wing
+    terms :func:`~auv_cosim.vehicle._wing_input_terms` of beta
+    (``_wing_kernel(_wing_input_terms(constants, beta), u, w)`` is ``wing_force(p, u, w, beta)``).
+    """
+    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f = c
+    _xw, zw, mw = _wing_kernel(wing, u0, w)
+    return (
+        a00 * w + a01 * q + m00 * zw + m01 * mw,
+        a10 * w + a11 * q + m10 * zw + m11 * mw,
+        q + c_f * xf,
+        u0 * math.sin(th) - w * math.cos(th),
+        a_f * xf,
+    )
+
+
+@jit
+def _propagate_estimate(c: tuple, x: tuple, wing: tuple, h: float, substeps: int) -> tuple:
+    """RK4 of :func:`estimator_rates` over ``h`` in ``substeps`` equal steps.
+
+    The operations and their order are those of the vector form
+    x + dt/6 (k1 + 2 k2 + 2 k3 + k4).
+    """
+    dt = h / substeps
+    half, sixth = 0.5 * dt, dt / 6.0
+    x0, x1, x2, x3, x4 = x
+    for _ in range(substeps):
+        a0, a1, a2, a3, a4 = estimator_rates(c, x0, x1, x2, x4, wing)
+        b0, b1, b2, b3, b4 = estimator_rates(c, x0 + half * a0, x1 + half * a1, x2 + half * a2, x4 + half * a4, wing)
+        c0, c1, c2, c3, c4 = estimator_rates(c, x0 + half * b0, x1 + half * b1, x2 + half * b2, x4 + half * b4, wing)
+        d0, d1, d2, d3, d4 = estimator_rates(c, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x4 + dt * c4, wing)
+        x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+    return (x0, x1, x2, x3, x4)
+
+
+@jit
+def estimator_jacobian(c: tuple, wing: tuple, w: float, th: float) -> np.ndarray:
+    """df/dx of Eqs. (26)-(27) at heave speed ``w`` and pitch ``th``: analytic except the wing term in w.
+
+    The wing's dependence on w (through the incidence, Eq. 4) is a central
+    difference with step 1e-6 max(1, |w|).  ``c``, ``wing``: as for
+    :func:`estimator_rates`.
+    """
+    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f = c
+    dw = 1e-6 * max(1.0, abs(w))
+    _xp, zp, mp = _wing_kernel(wing, u0, w + dw)
+    _xm, zm, mm = _wing_kernel(wing, u0, w - dw)
+    dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
+    jac = np.zeros((5, 5))
+    jac[0, 0] = a00 + (m00 * dz + m01 * dm)
+    jac[0, 1] = a01
+    jac[1, 0] = a10 + (m10 * dz + m11 * dm)
+    jac[1, 1] = a11
+    jac[2, 1] = 1.0
+    jac[2, 4] = c_f
+    jac[3, 0] = -math.cos(th)
+    jac[3, 2] = u0 * math.cos(th) + w * math.sin(th)
+    jac[4, 4] = a_f
+    return jac
+
+
+@jit
+def ekf_covariance_prior(c: tuple, wing: tuple, w: float, th: float, p: np.ndarray, q_d: np.ndarray,
+                         h: float) -> np.ndarray:
+    """EKF time update of the covariance (Eq. 28): P_prior = Phi P Phi^T + Q_d.
+
+    Phi = I + F h (I + F h (I/2 + F h / 6)), the 3rd-order series of e^{F h},
+    F = :func:`estimator_jacobian` at (w, th); Q_d the sampled process noise.
+    """
+    fh = estimator_jacobian(c, wing, w, th) * h
+    eye = np.eye(5)
+    phi = eye + fh @ (eye + fh @ (0.5 * eye + fh / 6.0))
+    return phi @ p @ phi.T + q_d
+
+
+@jit
+def joseph_update(p_prior: np.ndarray, s: float, r_d: float) -> tuple:
+    """EKF measurement update of k (C = e_4): (gain P_prior C^T / S, Joseph-form posterior covariance).
+
+    The posterior (I - K C) P_prior (I - K C)^T + K R_d K^T is symmetrised, so
+    it stays symmetric positive definite.
+    """
+    gain = p_prior[:, 3] / s
+    ikc = np.eye(5)
+    ikc[:, 3] -= gain
+    p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * r_d
+    return gain, 0.5 * (p_post + p_post.T)
+
+
 class NonlinearEstimatorModel:
     """Right-hand side of the EKF model, Eqs. (26)-(27), and its Jacobian.
 
@@ -138,75 +228,25 @@ class NonlinearEstimatorModel:
         # The same coefficients as Python floats for the scalar hot path (same IEEE products).
         self._a = tuple(float(v) for v in self.a.ravel())
         self._minv = tuple(float(v) for v in self.minv.ravel())
-        # The entries of df/dx that do not depend on x.
-        jac = np.zeros((5, 5))
-        jac[:2, :2] = self.a
-        jac[2, 1] = 1.0
-        jac[2, 4] = self.c_f
-        jac[4, 4] = self.a_f
-        self._jacobian_constant = jac
-
-    def _rates(self, w: float, q: float, th: float, xf: float, wing_terms: tuple) -> tuple:
-        """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f').
-
-        ``wing_terms``: :func:`~auv_cosim.vehicle._wing_input_terms` of beta, computed once per held beta
-        (``_wing_kernel(_wing_input_terms(p, beta), u, w)`` is ``wing_force(p, u, w, beta)``).
-        """
-        _xw, zw, mw = _wing_kernel(wing_terms, self.u0, w)
-        a00, a01, a10, a11 = self._a
-        m00, m01, m10, m11 = self._minv
-        return (
-            a00 * w + a01 * q + m00 * zw + m01 * mw,
-            a10 * w + a11 * q + m10 * zw + m11 * mw,
-            q + self.c_f * xf,
-            self.u0 * math.sin(th) - w * math.cos(th),
-            self.a_f * xf,
-        )
+        #: the constants ``c`` of :func:`estimator_rates`: A[:2, :2] and M^{-1} by rows, C_f, u0, a_f
+        self.constants = (*self._a, *self._minv, self.c_f, float(self.u0), self.a_f)
 
     def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
         """dx/dt of x = (w, q, theta, k, x_f), Eqs. (26)-(27)."""
         w, q, th, _k, xf = (float(v) for v in x)
-        return np.array(self._rates(w, q, th, xf, _wing_input_terms(self.vehicle, beta)))
+        return np.array(estimator_rates(self.constants, w, q, th, xf,
+                                        _wing_input_terms(self.vehicle._wing_constants, float(beta))))
 
     def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int) -> np.ndarray:
-        """RK4 over ``h`` in ``substeps`` equal steps, beta held.
-
-        Scalar code (a numpy call costs more than these five rates); the
-        operations and their order are those of the vector form
-        x + dt/6 (k1 + 2 k2 + 2 k3 + k4), so the result is the same to the bit.
-        """
-        dt = h / substeps
-        half, sixth = 0.5 * dt, dt / 6.0
-        f = self._rates
-        wing = _wing_input_terms(self.vehicle, beta)
+        """RK4 of :func:`estimator_rates` over ``h`` in ``substeps`` equal steps, beta held."""
         x0, x1, x2, x3, x4 = x.tolist()
-        for _ in range(substeps):
-            a0, a1, a2, a3, a4 = f(x0, x1, x2, x4, wing)
-            b0, b1, b2, b3, b4 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x4 + half * a4, wing)
-            c0, c1, c2, c3, c4 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x4 + half * b4, wing)
-            d0, d1, d2, d3, d4 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x4 + dt * c4, wing)
-            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-            x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-            x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        return np.array((x0, x1, x2, x3, x4))
+        wing = _wing_input_terms(self.vehicle._wing_constants, float(beta))
+        return np.array(_propagate_estimate(self.constants, (x0, x1, x2, x3, x4), wing, float(h), int(substeps)))
 
     def jacobian(self, x: np.ndarray, beta: float) -> np.ndarray:
-        """df/dx at x: analytic except the wing term in w (central difference)."""
-        w, th = float(x[0]), float(x[2])
-        jac = self._jacobian_constant.copy()
-        dw = 1e-6 * max(1.0, abs(w))
-        wing = _wing_input_terms(self.vehicle, beta)
-        _, zp, mp = _wing_kernel(wing, self.u0, w + dw)
-        _, zm, mm = _wing_kernel(wing, self.u0, w - dw)
-        dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
-        m00, m01, m10, m11 = self._minv
-        jac[0, 0] += m00 * dz + m01 * dm
-        jac[1, 0] += m10 * dz + m11 * dm
-        jac[3, 0] = -math.cos(th)
-        jac[3, 2] = self.u0 * math.cos(th) + w * math.sin(th)
-        return jac
+        """df/dx at x (:func:`estimator_jacobian`)."""
+        wing = _wing_input_terms(self.vehicle._wing_constants, float(beta))
+        return estimator_jacobian(self.constants, wing, float(x[0]), float(x[2]))
 
 
 class StateEstimator:
@@ -316,22 +356,17 @@ class StateEstimator:
         return self.x_hat
 
     def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:
-        """P_prior = Phi P Phi^T + Q_d with Phi the 3rd-order series of e^{F h}, F the Jacobian at x_hat."""
+        """P_prior of :func:`ekf_covariance_prior` with F the Jacobian at x_hat."""
         if self.P is None:
             self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
-        F = self.nonlinear.jacobian(self.x_hat, beta)
-        Fh = F * h
-        phi = _EYE5 + Fh @ (_EYE5 + Fh @ (_HALF_EYE5 + Fh / 6.0))
-        return phi @ self.P @ phi.T + filt.Q_d
+        model = self.nonlinear
+        wing = _wing_input_terms(model.vehicle._wing_constants, float(beta))
+        return ekf_covariance_prior(model.constants, wing, float(self.x_hat[0]), float(self.x_hat[2]), self.P,
+                                    filt.Q_d, float(h))
 
     def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
-        """Gain P_prior C^T / S and the Joseph-form posterior (keeps P symmetric positive definite)."""
-        gain = p_prior[:, 3] / s
-        ikc = _EYE5.copy()
-        ikc[:, 3] -= gain
-        # gain[:, None] * gain is np.outer(gain, gain) without its Python-level wrapper (same products)
-        p_post = ikc @ p_prior @ ikc.T + gain[:, None] * gain * r_d
-        self.P = 0.5 * (p_post + p_post.T)
+        """Gain and Joseph-form posterior of :func:`joseph_update`; keeps the posterior in ``P``."""
+        gain, self.P = joseph_update(p_prior, float(s), float(r_d))
         return gain
 
     @property

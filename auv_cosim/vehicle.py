@@ -5,9 +5,10 @@ State ``(u, w, q, x_c, z_c, theta_c)``: surge and heave speed (m/s), pitch rate
 down) and pitch angle (rad, positive nose up).  Inputs: wing angle ``beta``
 (rad) and propeller rotation rate ``nu`` (rev/s).
 
-The hot path (:meth:`VehicleDynamics.derivatives`, :meth:`~VehicleDynamics.rk4_step`) is plain scalar
-``math`` on floats: it is called four times per internal integration step and a
-numpy call costs more than the whole right-hand side.
+The hot path (:func:`body_rates` and the RK4 of :meth:`VehicleDynamics.integrate`) is plain scalar
+``math`` on floats and tuples of floats, compiled with numba when it is
+installed (:mod:`auv_cosim._jit`): it is called four times per internal
+integration step and a numpy call costs more than the whole right-hand side.
 
 Readings of the printed equations, numeric switches of :class:`VehicleParams`
 so that they map to FMI Reals (see ``docs/modelling.md``):
@@ -33,6 +34,8 @@ from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
+
+from ._jit import jit
 
 #: Names of the vehicle state components, in order.
 STATE_NAMES = ("u", "w", "q", "x_c", "z_c", "theta_c")
@@ -106,38 +109,40 @@ class VehicleParams:
     # cached_property writes the instance __dict__ directly, so it works on a
     # frozen dataclass; it is not a field (eq, hash, replace and the FMU
     # schemas ignore it) and ``replace`` gives a fresh cache.
+    # All entries are floats, so that the compiled kernels see one type (tuples of float64).
     @cached_property
     def _wing_constants(self) -> tuple:
         return (
-            self.C_zow,
-            self.C_xow,
+            float(self.C_zow),
+            float(self.C_xow),
             self.crossflow_coefficient,
-            bool(self.crossflow_abs),
+            float(bool(self.crossflow_abs)),
             self.c_w / (2.0 * math.pi * self.b_w),
             0.5 * self.rho * self.S_w,
             0.2 * self.c_w,
             self.d_aw,
-            bool(self.wing_moment_printed),
+            float(bool(self.wing_moment_printed)),
         )
 
     @cached_property
     def _propeller_constants(self) -> tuple:
         d, rho = self.D_p, self.rho
-        return (
+        return tuple(float(v) for v in (
             d,
             rho * d**4,
             rho * d**3 * self.C_n,
             rho * d**5 if self.propeller_pitch_moment else 0.0,
             self.C_t0, self.C_t1, self.C_t2, self.C_t3,
             self.C_q0, self.C_q1, self.C_q2, self.C_q3,
-        )
+        ))
 
     @cached_property
     def _restoring_constants(self) -> tuple:
         """(W - B, z_g W - z_b B, x_g W - x_b B) of Gamma_g (N, N.m, N.m)."""
         weight = self.m * self.g
         buoyancy = self.rho * self.g * self.volume
-        return (weight - buoyancy, self.z_g * weight - self.z_b * buoyancy, self.x_g * weight - self.x_b * buoyancy)
+        return (float(weight - buoyancy), float(self.z_g * weight - self.z_b * buoyancy),
+                float(self.x_g * weight - self.x_b * buoyancy))
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first physically impossible value."""
@@ -183,14 +188,19 @@ def inertia_matrix(p: VehicleParams) -> np.ndarray:
     )
 
 
-def _wing_input_terms(p: VehicleParams, beta: float) -> tuple:
-    """Everything of Eq. (6) that depends on the parameters and beta only (held over an RK4 step)."""
-    c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, arm_chord, d_aw, printed = p._wing_constants
+@jit
+def _wing_input_terms(wing_constants: tuple, beta: float) -> tuple:
+    """Everything of Eq. (6) that depends on the parameters and beta only (held over an RK4 step).
+
+    ``wing_constants``: ``VehicleParams._wing_constants``.
+    """
+    c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, arm_chord, d_aw, printed = wing_constants
     sb, cb = math.sin(beta), math.cos(beta)
     return (beta, sb, cb, c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, d_aw - arm_chord * cb,
             arm_chord * sb, printed)
 
 
+@jit
 def _wing_kernel(terms: tuple, u: float, w: float) -> tuple[float, float, float]:
     """Eq. (6) for the input terms of :func:`_wing_input_terms`; see :func:`wing_force`."""
     v2 = u * u + w * w
@@ -199,13 +209,13 @@ def _wing_kernel(terms: tuple, u: float, w: float) -> tuple[float, float, float]
     beta, sb, cb, c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, lever_z, lever_x, printed = terms
     alpha = math.asin(w / math.sqrt(v2)) + beta
     lift = c_zow * alpha
-    c_zsw = -(lift + c_cross * (abs(alpha) * alpha if cross_abs else alpha * alpha))
+    c_zsw = -(lift + c_cross * (abs(alpha) * alpha if cross_abs != 0.0 else alpha * alpha))
     c_xsw = -(c_xow + induced * lift * lift)
     dyn = half_rho_s * v2
     x_w = dyn * (c_zsw * sb + c_xsw * cb)
     z_w = dyn * (c_zsw * cb - c_xsw * sb)
     m_w = -z_w * lever_z + x_w * lever_x
-    if printed:
+    if printed != 0.0:
         m_w *= dyn
     return x_w, z_w, m_w
 
@@ -223,30 +233,34 @@ def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float
     * M_w = -Z_w (-0.2 c_w cos(beta) + d_aw) + X_w (0.2 c_w sin(beta))  (force times lever arm;
       ``wing_moment_printed=1`` multiplies it by the printed extra q_d).
     """
-    return _wing_kernel(_wing_input_terms(p, beta), u, w)
+    return _wing_kernel(_wing_input_terms(p._wing_constants, beta), u, w)
 
 
-def _propeller_input_terms(p: VehicleParams, nu: float) -> tuple:
+@jit
+def _propeller_input_terms(propeller_constants: tuple, nu: float) -> tuple:
     """Everything of Eq. (7) that depends on the parameters and nu only (held over an RK4 step).
 
-    None for nu = 0: the propeller at rest gives no force (J_p is undefined there).
+    ``propeller_constants``: ``VehicleParams._propeller_constants``.  For nu = 0
+    the propeller at rest gives no force (J_p is undefined there): the thrust,
+    heave and torque factors are then zero.
     """
+    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = propeller_constants
     if nu == 0.0:
-        return None
-    d, rho_d4, rho_d3_cn, rho_d5, t0, t1, t2, t3, q0, q1, q2, q3 = p._propeller_constants
+        return (0.0, 0.0, 0.0, 0.0, t0, t1, t2, t3, q0, q1, q2, q3)
     abs_nu = abs(nu)
     return (1.0 / (abs_nu * d), rho_d4 * abs_nu * nu, rho_d3_cn * abs_nu, rho_d5 * abs_nu * nu,
             t0, t1, t2, t3, q0, q1, q2, q3)
 
 
-def _propeller_kernel(terms: tuple | None, u: float, w: float) -> tuple[float, float, float]:
+@jit
+def _propeller_kernel(terms: tuple, u: float, w: float) -> tuple[float, float, float]:
     """Eq. (7) for the input terms of :func:`_propeller_input_terms`; see :func:`propeller_force`."""
-    if terms is None:
-        return 0.0, 0.0, 0.0
     inv_nu_d, thrust, heave, torque, t0, t1, t2, t3, q0, q1, q2, q3 = terms
+    if thrust == 0.0 and heave == 0.0:  # nu = 0
+        return 0.0, 0.0, 0.0
     j = u * inv_nu_d
     x_p = thrust * (t0 + j * (t1 + j * (t2 + j * t3)))
-    m_p = -torque * (q0 + j * (q1 + j * (q2 + j * q3))) if torque else 0.0
+    m_p = -torque * (q0 + j * (q1 + j * (q2 + j * q3))) if torque != 0.0 else 0.0
     return x_p, -heave * w, m_p
 
 
@@ -257,7 +271,7 @@ def propeller_force(p: VehicleParams, u: float, w: float, nu: float) -> tuple[fl
     -rho |nu| D^3 w C_n and pitch moment -rho |nu| nu D^5 K_Q(J) (zero when
     ``propeller_pitch_moment=0``), K_T, K_Q the cubic polynomials of Eq. (7).
     """
-    return _propeller_kernel(_propeller_input_terms(p, nu), u, w)
+    return _propeller_kernel(_propeller_input_terms(p._propeller_constants, nu), u, w)
 
 
 def restoring_force(p: VehicleParams, theta_c: float) -> tuple[float, float, float]:
@@ -271,83 +285,113 @@ def restoring_force(p: VehicleParams, theta_c: float) -> tuple[float, float, flo
     return -net * s, net * c, -moment_z * s - moment_x * c
 
 
+def _float_state(s) -> tuple:
+    """The state as a tuple of six Python floats (one compiled signature whatever the caller passes)."""
+    u, w, q, x, z, th = s
+    return (float(u), float(w), float(q), float(x), float(z), float(th))
+
+
+@jit
+def body_rates(k: tuple, u: float, w: float, q: float, th: float, wing: tuple, prop: tuple) -> tuple:
+    """Eqs. (1)-(2) on scalars: d/dt of (u, w, q, x_c, z_c, theta_c); x_c and z_c do not enter.
+
+    ``k``: :attr:`VehicleDynamics.constants`; ``wing``, ``prop``: the held input
+    terms of :func:`_wing_input_terms` and :func:`_propeller_input_terms`.
+    Forces on the body (N, N.m), with s = ``coriolis_sign``: Coriolis
+    ``m q (-s w + x_g q, s u + z_g q, -x_g u - z_g w)``, drag ``u D_h (u, w, q)``,
+    wings, propeller, and gravity and buoyancy (:func:`restoring_force`,
+    inlined because it reuses sin/cos of theta_c from the kinematics).
+    """
+    xw, zw, mw = _wing_kernel(wing, u, w)
+    xp, zp, mp = _propeller_kernel(prop, u, w)
+    (c_xu, c_zw, c_zq, c_mw, c_mq, m, x_g, z_g, sm, net, moment_z, moment_x,
+     a0, a1, a2, a3, a4, a5, a6, a7, a8) = k
+    st, ct = math.sin(th), math.cos(th)
+    mq = m * q
+    fx = -sm * q * w + mq * x_g * q + u * c_xu * u + xw + xp - net * st
+    fz = sm * q * u + mq * z_g * q + u * (c_zw * w + c_zq * q) + zw + zp + net * ct
+    fm = -mq * (x_g * u + z_g * w) + u * (c_mw * w + c_mq * q) + mw + mp - moment_z * st - moment_x * ct
+    return (
+        a0 * fx + a1 * fz + a2 * fm,
+        a3 * fx + a4 * fz + a5 * fm,
+        a6 * fx + a7 * fz + a8 * fm,
+        u * ct + w * st,
+        -u * st + w * ct,
+        q,
+    )
+
+
+@jit
+def _rk4(k: tuple, s: tuple, wing: tuple, prop: tuple, dt: float) -> tuple:
+    """One classical Runge-Kutta step of :func:`body_rates` of length ``dt`` (s), inputs held."""
+    u, w, q, x, z, th = s
+    h2 = 0.5 * dt
+    u1, w1, q1, x1, z1, t1 = body_rates(k, u, w, q, th, wing, prop)
+    u2, w2, q2, x2, z2, t2 = body_rates(k, u + h2 * u1, w + h2 * w1, q + h2 * q1, th + h2 * t1, wing, prop)
+    u3, w3, q3, x3, z3, t3 = body_rates(k, u + h2 * u2, w + h2 * w2, q + h2 * q2, th + h2 * t2, wing, prop)
+    u4, w4, q4, x4, z4, t4 = body_rates(k, u + dt * u3, w + dt * w3, q + dt * q3, th + dt * t3, wing, prop)
+    h6 = dt / 6.0
+    return (
+        u + h6 * (u1 + 2.0 * (u2 + u3) + u4),
+        w + h6 * (w1 + 2.0 * (w2 + w3) + w4),
+        q + h6 * (q1 + 2.0 * (q2 + q3) + q4),
+        x + h6 * (x1 + 2.0 * (x2 + x3) + x4),
+        z + h6 * (z1 + 2.0 * (z2 + z3) + z4),
+        th + h6 * (t1 + 2.0 * (t2 + t3) + t4),
+    )
+
+
+@jit
+def _integrate(k: tuple, wing_constants: tuple, propeller_constants: tuple, s: tuple, beta: float, nu: float,
+               h: float, dt: float) -> tuple:
+    """RK4 over ``h`` in whole steps of ``dt`` and one shorter last step for the remainder, beta and nu held.
+
+    One compiled call per communication step: the input terms are formed here.
+    """
+    wing = _wing_input_terms(wing_constants, beta)
+    prop = _propeller_input_terms(propeller_constants, nu)
+    n = int(h / dt + 1e-9)
+    for _ in range(n):
+        s = _rk4(k, s, wing, prop, dt)
+    rest = h - n * dt
+    if rest > 1e-12 * max(h, 1.0):
+        s = _rk4(k, s, wing, prop, rest)
+    return s
+
+
 class VehicleDynamics:
-    """Right-hand side of Eqs. (1)-(2) with M_I^{-1} and the per-parameter constants precomputed.
+    """Right-hand side of Eqs. (1)-(2) (:func:`body_rates`) with M_I^{-1} and the per-parameter constants
+    precomputed.
 
-    Holds only derived constants of a :class:`VehicleParams`; no state.  Forces
-    on the body (N, N.m), with s = ``coriolis_sign``:
-
-    * Coriolis ``m q (-s w + x_g q, s u + z_g q, -x_g u - z_g w)`` (Appendix A
-      ``Cr`` for s = +1; s = -1 flips the (u, w) block to Eq. (1) as printed),
-    * drag ``u D_h (u, w, q)``,
-    * wings :func:`wing_force`, propeller :func:`propeller_force`,
-    * gravity and buoyancy, the formula of :func:`restoring_force` (inlined
-      because it reuses sin/cos of theta_c from the kinematics).
+    Holds only derived constants of a :class:`VehicleParams`; no state.
     """
 
-    __slots__ = ("params", "_minv", "_drag", "_mass", "_coriolis", "_restoring", "_inertia")
+    __slots__ = ("params", "constants", "_inertia", "_wing", "_propeller")
 
     def __init__(self, params: VehicleParams):
         params.validate()
         self.params = params
         inertia = inertia_matrix(params)
         self._inertia = tuple(float(v) for v in inertia.ravel())
-        self._minv = tuple(float(v) for v in np.linalg.inv(inertia).ravel())
-        self._drag = (params.C_xu, params.C_zw, params.C_zq, params.C_mw, params.C_mq)
-        self._mass = (params.m, params.x_g, params.z_g)
-        self._coriolis = params.coriolis_sign * params.m
-        self._restoring = params._restoring_constants
-
-    def _rhs(self, u: float, w: float, q: float, th: float, wing: tuple, prop: tuple | None) -> tuple:
-        """Eqs. (1)-(2) on scalars for held input terms; x_c and z_c do not enter."""
-        xw, zw, mw = _wing_kernel(wing, u, w)
-        xp, zp, mp = _propeller_kernel(prop, u, w)
-        c_xu, c_zw, c_zq, c_mw, c_mq = self._drag
-        m, x_g, z_g = self._mass
-        sm = self._coriolis
-        net, moment_z, moment_x = self._restoring
-        st, ct = math.sin(th), math.cos(th)
-        mq = m * q
-        fx = -sm * q * w + mq * x_g * q + u * c_xu * u + xw + xp - net * st
-        fz = sm * q * u + mq * z_g * q + u * (c_zw * w + c_zq * q) + zw + zp + net * ct
-        fm = -mq * (x_g * u + z_g * w) + u * (c_mw * w + c_mq * q) + mw + mp - moment_z * st - moment_x * ct
-        a0, a1, a2, a3, a4, a5, a6, a7, a8 = self._minv
-        return (
-            a0 * fx + a1 * fz + a2 * fm,
-            a3 * fx + a4 * fz + a5 * fm,
-            a6 * fx + a7 * fz + a8 * fm,
-            u * ct + w * st,
-            -u * st + w * ct,
-            q,
-        )
+        minv = tuple(float(v) for v in np.linalg.inv(inertia).ravel())
+        #: the constants ``k`` of :func:`body_rates`: D_h entries, (m, x_g, z_g), coriolis_sign * m,
+        #: the restoring constants and M_I^{-1} by rows, all floats
+        self.constants = tuple(float(v) for v in (
+            params.C_xu, params.C_zw, params.C_zq, params.C_mw, params.C_mq, params.m, params.x_g, params.z_g,
+            params.coriolis_sign * params.m, *params._restoring_constants, *minv))
+        self._wing = params._wing_constants
+        self._propeller = params._propeller_constants
 
     def derivatives(self, s: tuple, beta: float, nu: float) -> tuple:
         """Time derivative of the state ``s = (u, w, q, x_c, z_c, theta_c)``."""
-        p = self.params
-        return self._rhs(s[0], s[1], s[2], s[5], _wing_input_terms(p, beta), _propeller_input_terms(p, nu))
+        return body_rates(self.constants, float(s[0]), float(s[1]), float(s[2]), float(s[5]),
+                          _wing_input_terms(self._wing, float(beta)),
+                          _propeller_input_terms(self._propeller, float(nu)))
 
     def rk4_step(self, s: tuple, beta: float, nu: float, dt: float) -> tuple:
         """One classical Runge-Kutta step of length ``dt`` (s), inputs held."""
-        p = self.params
-        return self._rk4(s, _wing_input_terms(p, beta), _propeller_input_terms(p, nu), dt)
-
-    def _rk4(self, s: tuple, wing: tuple, prop: tuple | None, dt: float) -> tuple:
-        f = self._rhs
-        u, w, q, x, z, th = s
-        h2 = 0.5 * dt
-        u1, w1, q1, x1, z1, t1 = f(u, w, q, th, wing, prop)
-        u2, w2, q2, x2, z2, t2 = f(u + h2 * u1, w + h2 * w1, q + h2 * q1, th + h2 * t1, wing, prop)
-        u3, w3, q3, x3, z3, t3 = f(u + h2 * u2, w + h2 * w2, q + h2 * q2, th + h2 * t2, wing, prop)
-        u4, w4, q4, x4, z4, t4 = f(u + dt * u3, w + dt * w3, q + dt * q3, th + dt * t3, wing, prop)
-        h6 = dt / 6.0
-        return (
-            u + h6 * (u1 + 2.0 * (u2 + u3) + u4),
-            w + h6 * (w1 + 2.0 * (w2 + w3) + w4),
-            q + h6 * (q1 + 2.0 * (q2 + q3) + q4),
-            x + h6 * (x1 + 2.0 * (x2 + x3) + x4),
-            z + h6 * (z1 + 2.0 * (z2 + z3) + z4),
-            th + h6 * (t1 + 2.0 * (t2 + t3) + t4),
-        )
+        return _rk4(self.constants, _float_state(s), _wing_input_terms(self._wing, float(beta)),
+                    _propeller_input_terms(self._propeller, float(nu)), float(dt))
 
     def integrate(self, s: tuple, beta: float, nu: float, h: float, dt: float) -> tuple:
         """Integrate over a communication step ``h`` with internal steps of ``dt``.
@@ -355,16 +399,8 @@ class VehicleDynamics:
         The internal grid does not depend on ``h``: whole steps of ``dt`` and one
         shorter last step for the remainder, so that any (variable) ``h`` works.
         """
-        n = int(h / dt + 1e-9)
-        p = self.params
-        wing, prop = _wing_input_terms(p, beta), _propeller_input_terms(p, nu)
-        step = self._rk4
-        for _ in range(n):
-            s = step(s, wing, prop, dt)
-        rest = h - n * dt
-        if rest > 1e-12 * max(h, 1.0):
-            s = step(s, wing, prop, rest)
-        return s
+        return _integrate(self.constants, self._wing, self._propeller, _float_state(s), float(beta), float(nu),
+                          float(h), float(dt))
 
     def kinetic_energy(self, s: tuple) -> float:
         """Kinetic energy 0.5 v^T M_I v (J) of the body velocities v = (u, w, q)."""

@@ -9,6 +9,8 @@ Runs, in one process and one invocation (each part alone with ``--only``):
 * ``pycontrol``  the same loop written with python-control (benchmarks/pycontrol_loop.py)
 * ``same_loop``  monolithic and master on fig03 (fig07 with the linear estimator): the loop python-control
                  runs (its controller is the continuous LQG/LTR with the linear observer, not the EKF)
+* ``floor``      pythonfmu's FMI floor: slaves that do nothing, the same numbers of values set and read per step
+                 as ours, stepped by our master's own step code
 * ``breakdown``  where our master's time goes (instrumented run)
 * ``memory``     peak RSS of a 1-hour vs a 100 s run, each in its own subprocess
 * ``sweep``      16-run sweep on 2 Dask workers vs serial
@@ -55,7 +57,8 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-PARTS = ("monolithic", "pycontrol", "master", "same_loop", "fmpy", "libcosim", "breakdown", "memory", "sweep")
+PARTS = ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "libcosim", "breakdown", "memory",
+         "sweep")
 #: rows of the same-loop part: our runs on the estimator of the python-control loop (the linear LQG observer)
 SAME_LOOP_ROWS = ("monolithic_lin", "master_lin")
 
@@ -433,6 +436,115 @@ def bench_libcosim(cfg, crossing_s_per_call: float | None) -> dict:
     return best
 
 
+NULL_SLAVE_SOURCE = '''\
+import operator
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Initial
+
+
+class NullSlave(Fmi2Slave):
+    """{n_in} Real inputs, {n_out} Real outputs, a do_step that does nothing; get/set as our adapter's."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.values = {{}}
+        for i in range({n_in}):
+            self.values[f"u{{i}}"] = 0.0
+            self.register_variable(Real(f"u{{i}}", causality=Fmi2Causality.input,
+                                        variability=Fmi2Variability.continuous,
+                                        getter=(lambda n=f"u{{i}}": self.values[n]), setter=None))
+        for i in range({n_out}):
+            self.values[f"y{{i}}"] = float(i)
+            self.register_variable(Real(f"y{{i}}", causality=Fmi2Causality.output,
+                                        variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
+                                        getter=(lambda n=f"y{{i}}": self.values[n])))
+        self._names = {{vr: v.name for vr, v in self.vars.items()}}
+        self._readers = {{}}
+
+    def get_real(self, vrs):
+        key = tuple(vrs)
+        pick = self._readers.get(key)
+        if pick is None:
+            pick = self._readers[key] = operator.itemgetter(*[self._names[vr] for vr in key])
+        values = pick(self.values)
+        return list(values) if len(key) > 1 else [values]
+
+    def set_real(self, vrs, values):
+        names = self._names
+        self.values.update(zip([names[vr] for vr in vrs], values))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def bench_floor(cfg) -> dict:
+    """pythonfmu's FMI floor under our master: null slaves with our slaves' numbers of inputs and outputs.
+
+    Our master's :meth:`FmuSystem.step` (the very code of the co-simulation)
+    runs over a plan of do-nothing pythonfmu FMUs, one per component, each
+    with the numbers of values our master sets and reads on that component.
+    """
+    import ctypes
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from pythonfmu.builder import FmuBuilder
+
+    from orchestrator.master import FmuSystem, _gil_keeping, parameter_list, typed_values
+    from orchestrator.ssp_files import open_ssp, read_ssd
+
+    with tempfile.TemporaryDirectory(prefix="bench_floor_") as tmp:
+        tmp = Path(tmp)
+        system = read_ssd(open_ssp(str(cfg.ssp), str(tmp / "ssp")))
+        ours = FmuSystem(system, str(tmp))
+        _name, params = parameter_list(system, {}, None, None)  # the sizes do not depend on the scenario
+        ours.instantiate(typed_values(params, ours.parameter_types()), cfg.stop_time)
+        sizes = [(s.name, len(s.in_vrs), len(s.out_vrs), list(s.in_src), s.out_lo, s.out_hi) for s in ours.slaves]
+        width = len(ours.buffer)
+        ours.free()
+        plan, keep = [], []
+        for name, n_in, n_out, in_src, lo, hi in sizes:
+            source = tmp / f"null_{name}.py"
+            source.write_text(NULL_SLAVE_SOURCE.format(n_in=n_in, n_out=n_out).replace(
+                "class NullSlave", f"class Null{name.capitalize()}"))
+            fmu = FmuBuilder.build_FMU(source, dest=tmp / name)
+            md = read_model_description(str(fmu))
+            slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            slave.instantiate()
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            slave.exitInitializationMode()
+            vr = {v.name: v.valueReference for v in md.modelVariables}
+            functions = _gil_keeping(slave.dll, [getattr(slave.dll, f) for f in
+                                                 ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")])
+            in_vrs = (ctypes.c_uint * n_in)(*[vr[f"u{i}"] for i in range(n_in)])
+            out_vrs = (ctypes.c_uint * n_out)(*[vr[f"y{i}"] for i in range(n_out)])
+            plan.append((slave.component, functions[0], in_vrs, n_in, (ctypes.c_double * n_in)(), in_src,
+                         functions[1], functions[2], out_vrs, n_out, (ctypes.c_double * n_out)(), lo, hi))
+            keep.append(slave)
+        null = FmuSystem.__new__(FmuSystem)
+        null.buffer, null._plan = [0.0] * width, plan
+        n = int(round(cfg.stop_time / cfg.step))
+        best = math.inf
+        for _ in range(cfg.repeat):
+            durations = []
+            clock = time.perf_counter
+            for k in range(n):
+                started = clock()
+                null.step(k * cfg.step, cfg.step)
+                durations.append(clock() - started)
+            best = min(best, float(np.median(durations)))
+        for slave in keep:
+            slave.terminate()
+            slave.freeInstance()
+    return {"steps": n, "median_step_s": best,
+            "calls_per_step": sum(3 if n_in else 2 for _, n_in, *_ in sizes),
+            "sizes": {name: (n_in, n_out) for name, n_in, n_out, *_ in sizes}}
+
+
 def bench_breakdown(cfg) -> dict:
     """One instrumented master run: library components, FMI boundary, recording, master."""
     import orchestrator.recording as recording
@@ -687,6 +799,17 @@ def print_report(cfg, results: dict, errors: dict) -> None:
                 p(f"  {label:<48}{first:7.2f} {'met' if ok(first) else 'NOT met':<8}{second:7.2f} "
                   f"{'met' if ok(second) else 'NOT met'}")
         p("")
+    if "floor" in results:
+        f = results["floor"]
+        sizes = ", ".join(f"{k} {i} in / {o} out" for k, (i, o) in f["sizes"].items())
+        p(f"pythonfmu floor: our master's step code over do-nothing pythonfmu slaves ({sizes}; "
+          f"{f['calls_per_step']} FMI calls per step):")
+        p(f"  median {1e6 * f['median_step_s']:.1f} us per macro step (best of {cfg.repeat})")
+        if "pycontrol" in results:
+            budget = per_step_us(results["pycontrol"], "loop_s") / 5.0
+            p(f"  the 5x co-simulation target allows python-control's {5 * budget:.1f} / 5 = {budget:.1f} us per "
+              f"step: the floor alone is {100e6 * f['median_step_s'] / budget:.0f} % of it, before any model work")
+        p("")
     if "breakdown" in results:
         b = results["breakdown"]
         p(f"where our master's time goes (instrumented run, {b['steps']} steps, loop {b['loop_s']:.3f} s; "
@@ -767,15 +890,15 @@ def main(argv=None) -> int:
         return 0
     cfg.load_average = os.getloadavg()
     parts = [p for p in (cfg.only or PARTS) if p not in cfg.skip]
-    needs_ssp = {"master", "same_loop", "fmpy", "libcosim", "breakdown", "memory"}
+    needs_ssp = {"master", "same_loop", "floor", "fmpy", "libcosim", "breakdown", "memory"}
     if not cfg.sweep_monolithic:
         needs_ssp.add("sweep")
     if needs_ssp & set(parts) and not cfg.ssp.is_file():
         print(f"{cfg.ssp} not found: run 'auv-cosim build' first (parts needing it will fail)", file=sys.stderr)
     results, errors = {}, {}
     # breakdown before libcosim: libcosim's derived overhead uses the crossing cost measured here.
-    order = [p for p in ("monolithic", "pycontrol", "master", "same_loop", "fmpy", "breakdown", "libcosim", "memory",
-                         "sweep") if p in parts]
+    order = [p for p in ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "breakdown", "libcosim",
+                         "memory", "sweep") if p in parts]
     for part in order:
         started = time.perf_counter()
         print(f"[{part}] running ...", file=sys.stderr, flush=True)

@@ -95,24 +95,28 @@ def test_master_overhead_per_step_is_small(packed_ssp, tmp_path):
     fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
     try:
         inside = 0.0
-        for s in fmus.slaves:  # time the FMU calls themselves through thin wrappers
-            fmu = s.fmu
-            # the master calls fmi2SetReal/fmi2GetReal on preallocated arrays (setReal/getReal: fmpy's wrappers)
-            for name in ("setReal", "doStep", "getReal", "fmi2SetReal", "fmi2GetReal"):
-                original = getattr(fmu, name)
+        fmus.step(0.0, 0.05)  # builds the step plan: the FMI functions the master calls each step
+        assert fmus._plan is not None and len(fmus._plan) == 3
 
-                def timed(*a, _f=original, **kw):
-                    nonlocal inside
-                    t0 = time.perf_counter()
-                    try:
-                        return _f(*a, **kw)
-                    finally:
-                        inside += time.perf_counter() - t0
-                setattr(fmu, name, timed)
+        def timed(f):
+            def call(*a):
+                nonlocal inside
+                t0 = time.perf_counter()
+                try:
+                    return f(*a)
+                finally:
+                    inside += time.perf_counter() - t0
+            return call
+
+        for k, plan in enumerate(fmus._plan):  # time the FMU calls themselves through thin wrappers
+            plan = list(plan)
+            for i in (1, 6, 7):  # fmi2SetReal, fmi2DoStep, fmi2GetReal
+                plan[i] = timed(plan[i])
+            fmus._plan[k] = tuple(plan)
         n = 100
         t0 = time.perf_counter()
         for k in range(n):
-            fmus.step(k * 0.05, 0.05)
+            fmus.step((k + 1) * 0.05, 0.05)
         total = time.perf_counter() - t0
     finally:
         fmus.free()

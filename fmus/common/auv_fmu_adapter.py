@@ -81,6 +81,7 @@ def load_library(resources):
     digest = digest_file.read_text().strip() if digest_file.is_file() else library_digest(package_dir)
     name = f"auv_cosim_{digest[:16]}"
     if name not in sys.modules:
+        package_dir = _stable_copy(package_dir, digest) or package_dir
         spec = importlib.util.spec_from_file_location(
             name, package_dir / "__init__.py", submodule_search_locations=[str(package_dir)]
         )
@@ -93,6 +94,44 @@ def load_library(resources):
             raise
     importlib.import_module(f"{name}.parameters")
     return sys.modules[name]
+
+
+#: Environment variable naming the directory of the stable library copies (default: the user cache).
+CACHE_VARIABLE = "AUV_COSIM_CACHE_DIR"
+
+
+def _stable_copy(package_dir: Path, digest: str) -> Path | None:
+    """A copy of the bundled package at a path that depends on its digest only, or None if none can be made.
+
+    A host extracts an FMU to a new directory each time, and numba keys its
+    on-disk cache of compiled kernels by the source file's path and time
+    stamp (``auv_cosim._jit``): importing the bundle in place would compile
+    them again in every process (about 1 s per FMU process).  The copy lives
+    in ``$AUV_COSIM_CACHE_DIR`` (default ``~/.cache/auv-cosim``), under
+    ``library/<digest>/auv_cosim``, written once to a temporary directory and
+    renamed into place, so concurrent processes never see half a copy.
+    """
+    import os
+    import shutil
+    import tempfile
+
+    root = os.environ.get(CACHE_VARIABLE) or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "auv-cosim")
+    target = Path(root) / "library" / digest
+    if (target / "auv_cosim" / "__init__.py").is_file():
+        # checked against its name (about 1 ms): a copy edited by hand is not used
+        return target / "auv_cosim" if library_digest(target / "auv_cosim") == digest else None
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{digest[:16]}-", dir=target.parent))
+        shutil.copytree(package_dir, staging / "auv_cosim", ignore=shutil.ignore_patterns("__pycache__"))
+        try:
+            os.rename(staging, target)
+        except OSError:  # another process put its copy there first
+            shutil.rmtree(staging, ignore_errors=True)
+        return target / "auv_cosim" if (target / "auv_cosim" / "__init__.py").is_file() else None
+    except OSError:  # read-only home, full disk: import in place (compiles in each process)
+        return None
 
 
 def hold_module_dict(module_globals: dict) -> None:
