@@ -87,20 +87,21 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
     beta, nu = controller.beta, controller.nu
 
     def row(t):
-        x = estimator.x_hat
         p = plant
+        x0, x1, x2, x3, x4 = estimator.x_hat.tolist()  # Python floats, one call
         return (t, p.x_c, p.z_c, p.floor_z, p.altitude, p.altitude - y_d, p.altitude_deviation, beta, nu,
                 p.u, p.w, p.q, p.theta_c, p.theta, p.theta_star, p.f,
-                x[0], x[1], x[2], x[3], x[4], estimator.f_hat)
+                x0, x1, x2, x3, x4, estimator.f_hat)
 
-    def checked(r):
-        yield r
+    def check(r):  # after the row is yielded, so that the caller keeps the row where a run stops
         check_finite(_ROW_OWNER, _ROW_NAMES, r, r[0])
         check_model_domain(r[0], plant.u)
         if stop_at_collision:
             check_collision(r[0], plant.x_c, plant.altitude)
 
-    yield from checked(row(0.0))
+    r = row(0.0)
+    yield r
+    check(r)
     for k in range(n):
         plant.step(step, beta, nu)
         if not math.isfinite(plant.altitude_deviation):  # name the plant, not the estimator it feeds
@@ -108,7 +109,9 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
         valid = plant.altitude_valid
         x_hat = estimator.step(step, beta, plant.altitude_deviation, valid)
         beta, nu = controller.step(step, plant.u, x_hat=x_hat, y=plant.altitude_deviation, valid=valid)
-        yield from checked(row((k + 1) * step))
+        r = row((k + 1) * step)
+        yield r
+        check(r)
 
 
 def run_reference(plant_values: dict, estimator_values: dict, controller_values: dict,

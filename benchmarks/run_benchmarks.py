@@ -490,7 +490,6 @@ def bench_floor(cfg) -> dict:
 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from pythonfmu.builder import FmuBuilder
 
     from orchestrator.master import FmuSystem, _gil_keeping, parameter_list, typed_values
     from orchestrator.ssp_files import open_ssp, read_ssd
@@ -509,7 +508,11 @@ def bench_floor(cfg) -> dict:
             source = tmp / f"null_{name}.py"
             source.write_text(NULL_SLAVE_SOURCE.format(n_in=n_in, n_out=n_out).replace(
                 "class NullSlave", f"class Null{name.capitalize()}"))
-            fmu = FmuBuilder.build_FMU(source, dest=tmp / name)
+            # In a subprocess: once an FMU ran in this process, pythonfmu's C++ has put that FMU's resources
+            # first on sys.path, and its bundled copy of pythonfmu (without the binaries) would build here.
+            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(source), "-d", str(tmp / name)],
+                           check=True, capture_output=True)
+            fmu = tmp / name / f"Null{name.capitalize()}.fmu"
             md = read_model_description(str(fmu))
             slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
