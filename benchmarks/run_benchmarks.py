@@ -665,8 +665,11 @@ def bench_sweep(cfg) -> dict:
     """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, extra in (("serial", ["--serial"]), ("2 workers", ["--workers", "2"])):
-            table = os.path.join(tmp, f"{label.replace(' ', '_')}.parquet")
+        # Serial and 2 workers alternate, best of cfg.sweep_repeat each: a shared machine's speed drifts
+        # over the tens of seconds this takes, and alternating keeps the drift out of the ratio.
+        for attempt, (label, extra) in enumerate(
+                [("serial", ["--serial"]), ("2 workers", ["--workers", "2"])] * cfg.sweep_repeat):
+            table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
             cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario, "--monte-carlo",
                    str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5", "--stop-time",
                    repr(cfg.stop_time), "--step", repr(cfg.step), "--ssp", str(cfg.ssp), "--no-progress",
@@ -682,6 +685,9 @@ def bench_sweep(cfg) -> dict:
 
             split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
             frame = pd.read_parquet(table)
+            execute = float(split.group(2)) if split else math.nan
+            if label in out and not execute < out[label]["execute_s"]:
+                continue
             out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
                           "sum_run_wall_s": float(frame["wall_time_s"].sum()),
                           "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
@@ -849,12 +855,12 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     if "sweep" in results:
         s = results["sweep"]
         p(f"sweep: {cfg.sweep_runs} runs of {cfg.scenario} (+-50% hydrodynamic coefficients), engine {s['engine']}, "
-          f"end-to-end CLI wall time")
+          f"end-to-end CLI wall time (serial and 2 workers alternating, best of {cfg.sweep_repeat} each)")
         for label in ("serial", "2 workers"):
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
             rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
-            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter and CLI {rest:.1f} s + start-up "
+            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter, CLI and shutdown {rest:.1f} s + start-up "
               f"{r['startup_s']:.1f} s (cluster, imports in each worker) + runs {r['execute_s']:.1f} s")
             p(f"  {'':<10} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
@@ -884,6 +890,8 @@ def main(argv=None) -> int:
     parser.add_argument("--memory-stop-time", type=float, default=3600.0)
     parser.add_argument("--sweep-runs", type=int, default=16)
     parser.add_argument("--sweep-monolithic", action="store_true", help="sweep part on the in-process run")
+    parser.add_argument("--sweep-repeat", type=int, default=2,
+                        help="serial / 2-worker sweeps, alternating; the best of each is kept (default 2)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
     parser.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--engine", default="cosim", help=argparse.SUPPRESS)

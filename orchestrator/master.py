@@ -279,10 +279,43 @@ def _set_values(fmu, variables: dict, values: dict) -> None:
             setters[kind](vrs, vals)
 
 
+class ExtractedFmus:
+    """FMUs unzipped once per process and reused by later runs (a sweep's runs on one worker).
+
+    Keyed by (path, mtime, size): a rebuilt FMU is unzipped again.  Unzipping
+    the three FMUs was 0.13 s of a 0.5 s run; one directory per FMU also means
+    one loaded copy of its shared library instead of one per run.  The
+    directories live in one temporary directory removed at interpreter exit.
+    """
+
+    def __init__(self):
+        self._root: str | None = None
+        self._entries: dict = {}
+
+    def get(self, path: str) -> tuple:
+        """(model description, unzip directory) of the FMU at ``path``."""
+        from fmpy import extract, read_model_description
+
+        stat = os.stat(path)
+        key = (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
+        entry = self._entries.get(key)
+        if entry is None or not os.path.isdir(entry[1]):
+            if self._root is None:
+                import atexit
+                import shutil
+
+                self._root = tempfile.mkdtemp(prefix="auv_cosim_fmus_")
+                atexit.register(shutil.rmtree, self._root, True)
+            description = read_model_description(path, validate=False)
+            entry = (description, extract(path, unzipdir=os.path.join(self._root, f"fmu_{len(self._entries)}")))
+            self._entries[key] = entry
+        return entry
+
+
 class FmuSystem:
     """The FMUs of an SSD, instantiated, parametrised and initialised, ready to be stepped."""
 
-    def __init__(self, system, workdir: str):
+    def __init__(self, system, workdir: str, extracted: "ExtractedFmus | None" = None):
         from fmpy import extract, read_model_description
 
         self.system = system
@@ -293,8 +326,11 @@ class FmuSystem:
             if not os.path.isfile(path):
                 raise UserError(f"{system.path}: component {c.name!r}: FMU {c.source} does not exist in the SSP")
             try:
-                self.model_descriptions[c.name] = read_model_description(path, validate=False)
-                self.unzipdirs[c.name] = extract(path, unzipdir=os.path.join(workdir, "fmu_" + c.name))
+                if extracted is not None:
+                    self.model_descriptions[c.name], self.unzipdirs[c.name] = extracted.get(path)
+                else:
+                    self.model_descriptions[c.name] = read_model_description(path, validate=False)
+                    self.unzipdirs[c.name] = extract(path, unzipdir=os.path.join(workdir, "fmu_" + c.name))
             except Exception as exc:  # fmpy raises plain exceptions for broken FMUs
                 raise UserError(f"{system.path}: component {c.name!r}: cannot read FMU {c.source}: {exc}") from None
             if self.model_descriptions[c.name].coSimulation is None:
@@ -616,7 +652,8 @@ def _schema_types() -> dict:
 
 def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_time: float | None = None,
             step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
-            monolithic: bool = False, progress: bool | None = None, keep_results: bool = True) -> RunResult:
+            monolithic: bool = False, progress: bool | None = None, keep_results: bool = True,
+            extracted: ExtractedFmus | None = None) -> RunResult:
     """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
 
     Parameters
@@ -644,6 +681,9 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         result.  With ``False`` and an ``output_file`` the run holds no row in
         memory (peak RSS independent of the run's length); the result then
         has no columns, only ``summary``.
+    extracted : ExtractedFmus, optional
+        Reuse FMUs unzipped by earlier runs of this process (sweeps) instead
+        of unzipping them into the run's temporary directory.
 
     Returns
     -------
@@ -667,7 +707,7 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
                 raise UserError(f"{system.path}: the monolithic run needs components plant, estimator, controller")
             values = typed_values(params, _schema_types())
         else:
-            fmus = FmuSystem(system, workdir)
+            fmus = FmuSystem(system, workdir, extracted)
             values = typed_values(params, fmus.parameter_types())
         interrupt = InterruptFlag()
         try:

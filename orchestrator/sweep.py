@@ -308,13 +308,22 @@ def simulate(spec: RunSpec) -> dict:
     # exactly the values the monolithic run builds its components from.
     start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
     result = run_ssp(_ssp_directory(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time,
-                     step_size=spec.step, progress=False)
+                     step_size=spec.step, progress=False, extracted=_extracted_fmus())
     return {name: np.asarray(column) for name, column in result.items()}
 
 
 #: Per worker process: SSP archive (path, mtime, size) -> its extracted directory, so the runs of
 #: a sweep on one worker unpack the archive once (run_ssp takes an extracted directory too).
 _EXTRACTED_SSP: dict = {}
+_EXTRACTED_FMUS = []  #: per worker process: the one ExtractedFmus its runs share
+
+
+def _extracted_fmus():
+    from .master import ExtractedFmus
+
+    if not _EXTRACTED_FMUS:
+        _EXTRACTED_FMUS.append(ExtractedFmus())
+    return _EXTRACTED_FMUS[0]
 
 
 def _ssp_directory(ssp_path: str) -> str:
@@ -429,7 +438,9 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
     processes (one per core by default), one thread each.
     Returns counts: total, skipped, ok, failed, the wall time (s) and its
     split: ``startup_s`` (cluster start and :func:`warm_up` of every worker,
-    or of this process when serial) and ``execute_s`` (the runs themselves).
+    or of this process when serial), ``execute_s`` (the runs themselves, to
+    the last row recorded) and ``shutdown_s`` (closing the cluster, the
+    table's last write).
     """
     done = table.done_ids(retry_failed)
     todo = [s for s in specs if s.run_id not in done]
@@ -452,6 +463,7 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
             timing["execute_started"] = time.perf_counter()
             for spec in todo:
                 record(run_one(spec))
+            timing["execute_ended"] = time.perf_counter()
         else:
             _run_on_dask(todo, record, workers, scheduler, timing)
     finally:
@@ -460,7 +472,9 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
     ended = time.perf_counter()
     counts["wall_time_s"] = ended - started
     execute_started = timing.get("execute_started", ended)
-    counts["startup_s"], counts["execute_s"] = execute_started - started, ended - execute_started
+    execute_ended = timing.get("execute_ended", ended)  # the last row recorded, before the cluster shuts down
+    counts["startup_s"], counts["execute_s"] = execute_started - started, execute_ended - execute_started
+    counts["shutdown_s"] = ended - execute_ended
     return counts
 
 
@@ -476,8 +490,9 @@ def warm_up(spec: RunSpec) -> None:
     if not spec.monolithic:
         from .master import run_ssp
 
-        try:
-            run_ssp(_ssp_directory(spec.ssp_path), stop_time=spec.step, step_size=spec.step, progress=False)
+        try:  # with the FMUs unpacked once for the runs to come (and their compiled kernels loaded)
+            run_ssp(_ssp_directory(spec.ssp_path), stop_time=spec.step, step_size=spec.step, progress=False,
+                    extracted=_extracted_fmus())
         except Exception:  # noqa: BLE001 - a broken SSP shows up in the runs' rows, with their errors
             pass
 
@@ -518,6 +533,7 @@ def _run_on_dask(todo, record, workers, scheduler, timing):
                 row.update({f"param:{k}": v for k, v in spec.overrides.items()})
             record(row)
             future.release()
+        timing["execute_ended"] = time.perf_counter()
     finally:
         client.close()
         if cluster is not None:

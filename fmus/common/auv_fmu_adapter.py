@@ -134,6 +134,23 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
         return None
 
 
+def forget_resources_path(resources) -> None:
+    """Take the FMU's resources folder off ``sys.path`` again, once the script and its imports are loaded.
+
+    Called in ``exit_initialization_mode``.
+    pythonfmu 0.7.0 inserts it at ``sys.path[0]`` on every fmi2Instantiate:
+    in a host that runs many FMUs (a sweep worker) the list grew by one dead
+    temporary folder per instance, and the folder's bundled copy of pythonfmu
+    (without its binaries) shadowed the host's own for any later
+    ``import pythonfmu``.  Everything the slave needs is imported by then
+    (the library by file path, :func:`load_library`).
+    """
+    if resources:
+        entry = str(resources)
+        while entry in sys.path:
+            sys.path.remove(entry)
+
+
 def hold_module_dict(module_globals: dict) -> None:
     """Keep one extra reference to an FMU script's module dict; call once at the script's top level.
 
@@ -347,6 +364,8 @@ class ComponentSlave(Fmi2Slave):
         self.log(message, Fmi2Status.error)
 
     def exit_initialization_mode(self):
+        # Not in __init__: pythonfmu's builder instantiates the class too and removes the path itself.
+        forget_resources_path(self.resources)
         self.fmi_status = STATUS_OK
         try:
             self.model = self.build(self.lib, self.parameters)

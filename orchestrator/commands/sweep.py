@@ -90,7 +90,8 @@ def run(args) -> int:
                                  progress=not args.no_progress, retry_failed=args.retry_failed)
         sys.stdout.write(f"{counts['total']} runs: {counts['skipped']} already done, {counts['ok']} ok, "
                          f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s (start-up "
-                         f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s) -> {args.output}\n")
+                         f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s, shutdown "
+                         f"{counts['shutdown_s']:.1f} s) -> {args.output}\n")
         failed = [r for r in table.rows if r.get("status") != "ok" and r["run_id"] in {s.run_id for s in specs}]
         for row in failed[:5]:
             sys.stdout.write(f"  failed {row['run_id']} {row.get('parameters', '')}: {row.get('error', '')}\n")
