@@ -161,6 +161,33 @@ def wrap_fmpy(timers: Timers, full: bool = False):
     FmuSystem._step_plan = staticmethod(timed_plan)
     timers._undo.append((FmuSystem, "_step_plan", staticmethod(original_plan)))
 
+    # The C step (orchestrator/_stepper.c) calls the FMUs from C and sums the time inside each FMI function
+    # itself (FmuSystem.fmi_seconds); one "doStep" entry per macro step, stamped at the step's start.
+    original_step = FmuSystem.step
+    clock, first, first_cpu = time.perf_counter, timers.first, timers.first_cpu
+
+    def timed_step(self, t, h):
+        if self.stepper != "c":
+            return original_step(self, t, h)
+        seconds = self.fmi_seconds
+        before = (seconds[0], seconds[1], seconds[2])
+        started = clock()
+        if "doStep" not in first:
+            first["doStep"], first_cpu["doStep"] = started, time.process_time()
+        try:
+            return original_step(self, t, h)
+        finally:
+            for key, index in (("doStep", 1), ("setReal", 0), ("getReal", 2)):
+                if key == "doStep" or full:
+                    elapsed = seconds[index] - before[index]
+                    timers.total[key] += elapsed
+                    timers.calls[key] += 1
+                    timers.durations[key].append(elapsed)
+                    timers.starts[key].append(started)
+
+    FmuSystem.step = timed_step
+    timers._undo.append((FmuSystem, "step", original_step))
+
 
 def wrap_python_do_step(timers: Timers):
     """Time the slaves' Python ``do_step`` (pythonfmu calls it from C++), once the adapter is loaded."""
@@ -283,10 +310,12 @@ def bench_master(cfg, scenario: str | None = None) -> dict:
         finally:
             timers.restore()
         n = len(r["time"]) - 1
+        per_step = 1 if r.fmi_time_s["stepper"] == "c" else 3  # the C step times all 3 doSteps of a step at once
         result = {"steps": n, "wall_s": wall, "loop_s": loop_window(timers), "cpu_s": loop_cpu(timers),
                   "doStep_s": timers.total["doStep"],
-                  "doStep_calls": timers.calls["doStep"], "max_abs_altitude_error": _max_abs(r),
-                  **step_statistics(timers)}
+                  "doStep_calls": timers.calls["doStep"] * (3 if per_step == 1 else 1),
+                  "max_abs_altitude_error": _max_abs(r), "stepper": r.fmi_time_s["stepper"],
+                  **step_statistics(timers, per_step)}
         walls.append(wall)
         best = result if best is None or result["loop_s"] < best["loop_s"] else best
     best["overhead_s"] = best["loop_s"] - best["doStep_s"]
@@ -487,6 +516,7 @@ def bench_floor(cfg) -> dict:
     with the numbers of values our master sets and reads on that component.
     """
     import ctypes
+    from types import SimpleNamespace
 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
@@ -503,7 +533,8 @@ def bench_floor(cfg) -> dict:
         sizes = [(s.name, len(s.in_vrs), len(s.out_vrs), list(s.in_src), s.out_lo, s.out_hi) for s in ours.slaves]
         width = len(ours.buffer)
         ours.free()
-        plan, keep = [], []
+        plan, keep, slaves = [], [], []
+        stepper = ours.stepper
         for name, n_in, n_out, in_src, lo, hi in sizes:
             source = tmp / f"null_{name}.py"
             source.write_text(NULL_SLAVE_SOURCE.format(n_in=n_in, n_out=n_out).replace(
@@ -525,11 +556,20 @@ def bench_floor(cfg) -> dict:
                                                  ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")])
             in_vrs = (ctypes.c_uint * n_in)(*[vr[f"u{i}"] for i in range(n_in)])
             out_vrs = (ctypes.c_uint * n_out)(*[vr[f"y{i}"] for i in range(n_out)])
-            plan.append((slave.component, functions[0], in_vrs, n_in, (ctypes.c_double * n_in)(), in_src,
-                         functions[1], functions[2], out_vrs, n_out, (ctypes.c_double * n_out)(), lo, hi))
+            in_values, out_values = (ctypes.c_double * n_in)(), (ctypes.c_double * n_out)()
+            plan.append((slave.component, functions[0], in_vrs, n_in, in_values, in_src,
+                         functions[1], functions[2], out_vrs, n_out, out_values, lo, hi))
+            slaves.append(SimpleNamespace(fmu=slave, in_vrs=list(range(n_in)), in_src=in_src, out_vrs=list(range(n_out)),
+                                          out_lo=lo, in_vr_array=in_vrs, in_values=in_values, out_vr_array=out_vrs))
             keep.append(slave)
         null = FmuSystem.__new__(FmuSystem)
-        null.buffer, null._plan = [0.0] * width, plan
+        null.slaves = slaves
+        null.fmi_seconds = (ctypes.c_double * 3)()
+        if stepper == "c":  # our master's own C step over these slaves (FmuSystem._prepare_c_step)
+            null.stepper, null.buffer = "c", (ctypes.c_double * width)()
+            null._prepare_c_step()
+        else:
+            null.stepper, null.buffer, null._plan = "python", [0.0] * width, plan
         n = int(round(cfg.stop_time / cfg.step))
         best = math.inf
         for _ in range(cfg.repeat):
@@ -543,7 +583,7 @@ def bench_floor(cfg) -> dict:
         for slave in keep:
             slave.terminate()
             slave.freeInstance()
-    return {"steps": n, "median_step_s": best,
+    return {"steps": n, "median_step_s": best, "stepper": stepper,
             "calls_per_step": sum(3 if n_in else 2 for _, n_in, *_ in sizes),
             "sizes": {name: (n_in, n_out) for name, n_in, n_out, *_ in sizes}}
 
@@ -582,7 +622,8 @@ def bench_breakdown(cfg) -> dict:
     n = len(r["time"]) - 1
     loop = loop_window(timers)
     starts = np.asarray(timers.starts["doStep"])
-    bounds = np.append(starts[::3][:n], timers.first["terminate"])
+    per_call = r.fmi_time_s["stepper"] != "c"  # the C step: one doStep entry per macro step (all 3 FMUs)
+    bounds = np.append(starts[::3 if per_call else 1][:n], timers.first["terminate"])
     step = np.diff(bounds)
 
     def per_step(key):  # wall time of the calls of ``key`` in each macro step (s)
@@ -604,8 +645,13 @@ def bench_breakdown(cfg) -> dict:
     parts["FMI crossing (doStep + set/getReal minus Python do_step)"] = fmi_calls - python
     parts["recording"] = recording_time
     parts["master bookkeeping (rest of the loop)"] = step - fmi_calls - recording_time
-    pairs = min(len(timers.durations["doStep"]), len(timers.durations["python_do_step"]))
-    crossing = (np.asarray(timers.durations["doStep"][:pairs]) - np.asarray(timers.durations["python_do_step"][:pairs]))
+    if per_call:
+        pairs = min(len(timers.durations["doStep"]), len(timers.durations["python_do_step"]))
+        crossing = (np.asarray(timers.durations["doStep"][:pairs])
+                    - np.asarray(timers.durations["python_do_step"][:pairs]))
+    else:  # per macro step: 3 doSteps minus 3 Python do_steps
+        pairs = len(step)
+        crossing = (do_step - python) / 3.0
     return {"steps": n, "loop_s": loop, "median_step_s": float(np.median(step)),
             "parts_mean_s": {k: float(v.sum() / n) for k, v in parts.items()},
             "parts_median_s": {k: float(np.median(v)) for k, v in parts.items()},
@@ -614,6 +660,7 @@ def bench_breakdown(cfg) -> dict:
             "overhead_mean_s": float((step - do_step).sum() / n), "overhead_median_s": float(np.median(step - do_step)),
             "set_get_median_s": float(np.median(set_get)),
             "crossing_median_s_per_call": float(np.median(crossing)) if pairs else math.nan,
+            "stepper": r.fmi_time_s["stepper"],
             "note": "instrumented run: each of the ~20 timed calls per step adds ~0.3 us"}
 
 
@@ -811,7 +858,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     if "floor" in results:
         f = results["floor"]
         sizes = ", ".join(f"{k} {i} in / {o} out" for k, (i, o) in f["sizes"].items())
-        p(f"pythonfmu floor: our master's step code over do-nothing pythonfmu slaves ({sizes}; "
+        p(f"pythonfmu floor: our master's step code ({f['stepper']} step) over do-nothing pythonfmu slaves ({sizes}; "
           f"{f['calls_per_step']} FMI calls per step):")
         p(f"  median {1e6 * f['median_step_s']:.1f} us per macro step (best of {cfg.repeat})")
         if "pycontrol" in results:
@@ -821,7 +868,8 @@ def print_report(cfg, results: dict, errors: dict) -> None:
         p("")
     if "breakdown" in results:
         b = results["breakdown"]
-        p(f"where our master's time goes (instrumented run, {b['steps']} steps, loop {b['loop_s']:.3f} s; "
+        p(f"where our master's time goes (instrumented run, {b['stepper']} step, {b['steps']} steps, "
+          f"loop {b['loop_s']:.3f} s; "
           f"per macro step: mean {1e6 * b['loop_s'] / b['steps']:.0f} us, median {1e6 * b['median_step_s']:.0f} us):")
         p(f"  {'':<58}{'mean us':>9}{'median us':>11}{'share':>8}")
         for name, seconds in b["parts_mean_s"].items():

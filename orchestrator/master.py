@@ -36,6 +36,7 @@ import os
 import sys
 import tempfile
 import time
+import ctypes
 from ctypes import byref
 from dataclasses import dataclass
 
@@ -81,6 +82,9 @@ class RunResult(dict):
     wall_time_s: float = 0.0
     parameters: dict | None = None  #: {component: {name: value}} as applied (overrides only)
     summary = None  #: :class:`orchestrator.recording.RunSummary` of the recorded rows
+    #: co-simulation: {"stepper": "c" or "python", "fmi2SetReal"/"fmi2DoStep"/"fmi2GetReal": wall time (s) inside
+    #: those calls over the stepping loop (measured by the C step; 0.0 with the Python step)}
+    fmi_time_s: dict | None = None
 
 
 def _whole_steps(duration: float, step: float, what: str) -> int:
@@ -174,6 +178,28 @@ def typed_values(params: list, types: dict) -> dict:
 
 # ---------------------------------------------------------------------------- FMUs
 
+#: instance name -> FmuLog of the FMUs instantiated last under that name (the master names instances after
+#: their components).  fmpy's addLoggerProxy keeps ONE Python logger for the whole process (a static in its
+#: native proxy, which formats the printf arguments ctypes cannot pass): every FMU's messages reach the logger
+#: registered last.  So every FMU gets the same logger, which routes a message by its instance name.
+_LOGS: dict = {}
+_ROUTER = []
+
+
+def _route_log(_env, instance, status, category, message):
+    name = instance.decode("utf-8", "replace") if isinstance(instance, bytes) else str(instance)
+    log = _LOGS.get(name)
+    if log is not None:
+        log(_env, instance, status, category, message)
+
+
+def _routing_logger(callback_type):
+    """The one ctypes logger callback of the process (kept alive here), routing by instance name."""
+    if not _ROUTER:
+        _ROUTER.append(callback_type(_route_log))
+    return _ROUTER[0]
+
+
 class FmuLog:
     """Collects an FMU's log messages so a failure can be reported in one line."""
 
@@ -217,6 +243,31 @@ class _Slave:
         self.in_values = (fmi2Real * len(self.in_vrs))()
         self.out_vr_array = (fmi2ValueReference * len(self.out_vrs))(*self.out_vrs)
         self.out_values = (fmi2Real * len(self.out_vrs))()
+
+
+#: Environment variable choosing the master's step: "c" (default when orchestrator._stepper is built) or
+#: "python" (the same loop in Python; the benchmark's instrumented breakdown uses it).
+STEPPER_VARIABLE = "AUV_COSIM_STEPPER"
+
+
+def _c_stepper():
+    """The C step module (orchestrator/_stepper.c), or None when not built or turned off."""
+    if os.environ.get(STEPPER_VARIABLE, "c").strip().lower() == "python":
+        return None
+    try:
+        from orchestrator import _stepper
+    except ImportError:  # installed without a C compiler (setup.py: optional extension)
+        return None
+    return _stepper
+
+
+class _StepperSlave(ctypes.Structure):
+    """One slave of the C step's plan; the layout of ``slave_t`` in orchestrator/_stepper.c."""
+
+    _fields_ = [("component", ctypes.c_void_p), ("set_real", ctypes.c_void_p), ("do_step", ctypes.c_void_p),
+                ("get_real", ctypes.c_void_p), ("in_vrs", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
+                ("in_values", ctypes.c_void_p), ("in_src", ctypes.c_void_p), ("out_vrs", ctypes.c_void_p),
+                ("n_out", ctypes.c_size_t), ("out_lo", ctypes.c_long)]
 
 
 def _gil_keeping(dll, functions: list) -> list:
@@ -371,9 +422,9 @@ class FmuSystem:
                 v = variables.get(variable)
                 if v is None or v.type != "Real" or v.causality != "output":
                     raise UserError(f"{c.source} has no Real output {variable!r} (recorded by the master)")
-            log = FmuLog()
+            log = _LOGS[c.name] = FmuLog()
             callbacks = fmi2CallbackFunctions()
-            callbacks.logger = fmi2CallbackLoggerTYPE(log)
+            callbacks.logger = _routing_logger(fmi2CallbackLoggerTYPE)
             callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             addLoggerProxy(byref(callbacks))
@@ -394,10 +445,17 @@ class FmuSystem:
             self._call(slave, "set parameters", _set_values, fmu, variables, values.get(c.name, {}))
             self._call(slave, "initialisation", fmu.enterInitializationMode)
             self._call(slave, "initialisation", fmu.exitInitializationMode)
-        self.buffer = [0.0] * lo
+        self.stepper = "c" if _c_stepper() is not None else "python"
+        # The values of every output the master reads, each slave's contiguous: a list for the Python step,
+        # a C array for the C step (which writes the slaves' outputs straight into it).
+        self.buffer = (ctypes.c_double * lo)() if self.stepper == "c" else [0.0] * lo
         for s in self.slaves:
             s.prepare_real_arrays()
             self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
+        #: wall time (s) inside fmi2SetReal, fmi2DoStep and fmi2GetReal, summed by the C step
+        self.fmi_seconds = (ctypes.c_double * 3)()
+        if self.stepper == "c":
+            self._prepare_c_step()
         self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
         self._recorded = operator.itemgetter(*self.record_slots)  # one C call for the row's values
         self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
@@ -415,8 +473,48 @@ class FmuSystem:
             raise UserError(f"{slave.name}: {what} failed: {slave.log.last()}")
         return result
 
-    def step(self, t: float, h: float) -> None:
-        """One Gauss-Seidel step [t, t + h]: each slave's inputs from the latest outputs, step, read outputs."""
+    def step(self, t: float, h: float) -> bool:
+        """One Gauss-Seidel step [t, t + h]: each slave's inputs from the latest outputs, step, read outputs.
+
+        Returns False when a value in :attr:`buffer` is NaN or Inf.  Raises
+        fmpy's ``FMICallException`` (with :attr:`failed` set) when a call
+        returns a status above fmi2Warning.
+        """
+        if self.stepper == "c":
+            return self._step_c(t, h)
+        return self._step_python(t, h)
+
+    def _step_c(self, t: float, h: float) -> bool:
+        code = self._c_step(self._c_plan_address, self._c_slaves, self._c_buffer_address, self._c_width,
+                            t, h, self._c_seconds_address)
+        if code < 16:
+            return code == 0
+        k, status = divmod(code - 16, 8)
+        k, call = divmod(k, 3)
+        self._refused(k, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[call], status)
+
+    def _prepare_c_step(self) -> None:
+        """The plan of orchestrator/_stepper.c: one _StepperSlave per slave, arrays kept alive here."""
+        plan = (_StepperSlave * len(self.slaves))()
+        self._c_keep = [plan]
+        for entry, s in zip(plan, self.slaves):
+            component = s.fmu.component
+            entry.component = component.value if isinstance(component, ctypes.c_void_p) else component
+            entry.set_real, entry.do_step, entry.get_real = (
+                ctypes.cast(getattr(s.fmu.dll, name), ctypes.c_void_p).value
+                for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+            in_src = (ctypes.c_long * len(s.in_src))(*s.in_src)
+            self._c_keep += [s.in_vr_array, s.in_values, in_src, s.out_vr_array]
+            entry.in_vrs, entry.n_in = ctypes.addressof(s.in_vr_array), len(s.in_vrs)
+            entry.in_values, entry.in_src = ctypes.addressof(s.in_values), ctypes.addressof(in_src)
+            entry.out_vrs, entry.n_out, entry.out_lo = ctypes.addressof(s.out_vr_array), len(s.out_vrs), s.out_lo
+        self._c_step = _c_stepper().step
+        self._c_slaves, self._c_width = len(self.slaves), len(self.buffer)
+        self._c_plan_address = ctypes.addressof(plan)
+        self._c_buffer_address = ctypes.addressof(self.buffer)
+        self._c_seconds_address = ctypes.addressof(self.fmi_seconds)
+
+    def _step_python(self, t: float, h: float) -> bool:
         buf = self.buffer
         plan = self._plan
         if plan is None:
@@ -437,6 +535,7 @@ class FmuSystem:
             if status > 1:
                 self._refused(k, "fmi2GetReal", status)
             buf[lo:hi] = out_values[:]  # [:] is a list: 1.1 us vs 3.3 us iterating ctypes
+        return math.isfinite(sum(buf))
 
     _plan = None
 
@@ -570,12 +669,12 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
         if interrupt.raised:
             raise KeyboardInterrupt
         try:
-            fmus.step(t, h)
+            finite = fmus.step(t, h)
         except Exception as exc:
             interrupt.check()
             raise fmus.failure(exc, t) from None
         k1 = k + 1
-        healthy = buf[altitude_slot] > 0.0 and buf[u_slot] > 0.0 and math.isfinite(sum(buf))
+        healthy = finite and buf[altitude_slot] > 0.0 and buf[u_slot] > 0.0
         if k1 % every == 0 or k1 == n or not healthy:
             row = fmus.row(k1 * h)
             recorder.write(row)
@@ -753,6 +852,9 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         finally:
             interrupt.__exit__()
             if fmus is not None:
+                fmi_time = {"stepper": getattr(fmus, "stepper", None),
+                            **dict(zip(("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"),
+                                       getattr(fmus, "fmi_seconds", (0.0,) * 3)))}
                 fmus.free()
     rows = recorder.results()
     result = RunResult({} if rows is None else {name: rows[:, i] for i, name in enumerate(COLUMNS)})
@@ -762,4 +864,5 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     result.output_file = written
     result.wall_time_s = time.perf_counter() - started
     result.parameters = values
+    result.fmi_time_s = fmi_time if fmus is not None else None
     return result

@@ -82,49 +82,54 @@ def test_outputs_are_propagated_after_initialisation_no_zero_start(packed_ssp):
 
 
 @pytest.mark.slow
-def test_master_overhead_per_step_is_small(packed_ssp, tmp_path):
-    """Time in FmuSystem.step outside the FMUs' own calls, per step (the master's bookkeeping)."""
-    import time
+def test_c_step_and_python_step_give_the_same_run(packed_ssp, monkeypatch):
+    """orchestrator/_stepper.c and FmuSystem._step_python: the same calls in the same order, to the bit."""
+    from orchestrator import master
 
+    if master._c_stepper() is None:
+        pytest.skip("orchestrator._stepper not built")
+    c_run = run_ssp(str(packed_ssp), scenario="fig07", stop_time=5.0, progress=False)
+    monkeypatch.setenv(master.STEPPER_VARIABLE, "python")
+    python_run = run_ssp(str(packed_ssp), scenario="fig07", stop_time=5.0, progress=False)
+    assert c_run.fmi_time_s["stepper"] == "c" and python_run.fmi_time_s["stepper"] == "python"
+    assert len(c_run["time"]) == 101
+    assert _max_diff(c_run, python_run) == 0.0
+    # the C step sums the time inside each FMI function: all of it inside the run, doStep the largest
+    inside = c_run.fmi_time_s
+    assert 0.0 < inside["fmi2SetReal"] < inside["fmi2DoStep"] < c_run.wall_time_s
+    assert 0.0 < inside["fmi2GetReal"] < inside["fmi2DoStep"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stepper", ["c", "python"])
+def test_refused_step_names_the_fmu_and_its_message(packed_ssp, tmp_path, monkeypatch, stepper):
+    """A NaN reaching the plant's input: its fmi2DoStep returns fmi2Error; the failure names the plant."""
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator import master
     from orchestrator.master import parameter_list, typed_values
     from orchestrator.ssp_files import open_ssp, read_ssd
 
+    if stepper == "c" and master._c_stepper() is None:
+        pytest.skip("orchestrator._stepper not built")
+    monkeypatch.setenv(master.STEPPER_VARIABLE, stepper)
     system = read_ssd(open_ssp(str(packed_ssp), str(tmp_path / "ssp")))
     fmus = FmuSystem(system, str(tmp_path))
     _name, params = parameter_list(system, {}, None, None)
     fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
     try:
-        inside = 0.0
-        fmus.step(0.0, 0.05)  # builds the step plan: the FMI functions the master calls each step
-        assert fmus._plan is not None and len(fmus._plan) == 3
-
-        def timed(f):
-            def call(*a):
-                nonlocal inside
-                t0 = time.perf_counter()
-                try:
-                    return f(*a)
-                finally:
-                    inside += time.perf_counter() - t0
-            return call
-
-        for k, plan in enumerate(fmus._plan):  # time the FMU calls themselves through thin wrappers
-            plan = list(plan)
-            for i in (1, 6, 7):  # fmi2SetReal, fmi2DoStep, fmi2GetReal
-                plan[i] = timed(plan[i])
-            fmus._plan[k] = tuple(plan)
-        n = 100
-        t0 = time.perf_counter()
-        for k in range(n):
-            fmus.step((k + 1) * 0.05, 0.05)
-        total = time.perf_counter() - t0
+        assert fmus.stepper == stepper
+        assert fmus.step(0.0, 0.05) is True
+        plant = next(s for s in fmus.slaves if s.name == "plant")
+        fmus.buffer[plant.in_src[0]] = float("nan")  # the controller's beta, as the plant will read it
+        with pytest.raises(FMICallException) as caught:
+            fmus.step(0.05, 0.05)
+        assert caught.value.status == 3  # fmi2Error (the status shim), not fmi2Discard
+        error = fmus.failure(caught.value, 0.05)
+        assert "plant" in str(error) and "doStep at t=0.05 s failed" in str(error)
+        assert "not a finite number" in str(error)
     finally:
         fmus.free()
-    overhead_us = (total - inside) / n * 1e6
-    print(f"master overhead {overhead_us:.1f} us/step of {total / n * 1e6:.0f} us/step")
-    assert overhead_us < 200.0  # includes the timing wrappers themselves (9 calls per step)
-
-
 def test_unknown_scenario_parameter_and_bad_values_are_user_errors(packed_ssp, tmp_path):
     out = tmp_path / "r.csv"
     cases = [

@@ -217,6 +217,9 @@ class ComponentSlave(Fmi2Slave):
         self.failure: str | None = None
         self.fmi_status = STATUS_OK
         self._input_names = tuple(name for name, *_ in self.inputs)
+        # a tuple of the input values in one C call (also for one input: the names twice, a 2-tuple)
+        names = self._input_names * (2 if len(self._input_names) == 1 else 1)
+        self._pick_inputs = operator.itemgetter(*names) if names else (lambda values: ())
         self.register_variable(
             Integer(
                 STATUS_VARIABLE,
@@ -390,7 +393,7 @@ class ComponentSlave(Fmi2Slave):
             self._error(f"{self.instance_name}: communication step {step_size!r} s must be finite and > 0")
             return False
         values = self.values
-        if not math.isfinite(sum(values[name] for name in self._input_names)):  # one check for all inputs
+        if not math.isfinite(sum(self._pick_inputs(values))):  # one check for all inputs
             for name in self._input_names:
                 if not math.isfinite(values[name]):
                     self._error(f"{self.instance_name}: input {name}={values[name]!r} is not a finite number")
