@@ -28,7 +28,7 @@ Outputs:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 #: Samples of the fallback window scan per smallest radius of curvature.
 _SCAN_PER_RADIUS = 4
@@ -36,9 +36,12 @@ _SCAN_PER_RADIUS = 4
 _SCAN_MAX = 4096
 
 
-@dataclass(frozen=True)
-class AltimeterReading:
-    """Geometry of the vehicle relative to the floor at one instant."""
+class AltimeterReading(NamedTuple):
+    """Geometry of the vehicle relative to the floor at one instant.
+
+    A named tuple (built once per reading, on the plant's hot path: a frozen
+    dataclass costs about 1 us more to build).
+    """
 
     altitude: float  #: signed orthogonal distance y (m)
     closest_x: float  #: x of the closest floor point (m)
@@ -101,7 +104,8 @@ def _closest(profile, x_c: float, z_c: float, s0: float | None, tol: float) -> t
     if exact is not None:
         s = exact(x_c, z_c)
         z, dz, d2z = ev(s)
-        return s, z, dz, d2z, (s - x_c) ** 2 + (z - z_c) ** 2
+        ex, ez = s - x_c, z - z_c
+        return s, z, dz, d2z, ex * ex + ez * ez
     best = _newton(ev, x_c, z_c, x_c if s0 is None else s0, tol)
     kappa = getattr(profile, "curvature_bound", math.inf)
     d = math.sqrt(best[4])

@@ -117,6 +117,28 @@ class GatingParams:
 
 
 @jit
+def linear_prediction(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, beta: float) -> np.ndarray:
+    """One-step prediction of the sampled linear model: x_{k+1|k} = Phi x_k + Gamma beta.
+
+    Phi = e^{A h} and Gamma its zero-order-hold input vector (:class:`SampledFilter`).
+    """
+    n = x.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        acc = gamma[i] * beta
+        for j in range(n):
+            acc += phi[i, j] * x[j]
+        out[i] = acc
+    return out
+
+
+@jit
+def corrected_estimate(prior: np.ndarray, gain: np.ndarray, innovation: float) -> np.ndarray:
+    """Measurement update x_{k+1|k+1} = x_{k+1|k} + L e with the innovation e = y - C x_{k+1|k}."""
+    return prior + gain * innovation
+
+
+@jit
 def estimator_rates(c: tuple, w: float, q: float, th: float, xf: float, wing: tuple) -> tuple:
     """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f') of the EKF model.
 
@@ -311,7 +333,7 @@ class StateEstimator:
             raise ValueError(f"estimator input not finite: beta={beta!r}, altitude_deviation={y!r}")
         filt = self.filter_for(h)
         if self.mode == "linear":
-            prior = filt.Phi @ self.x_hat + filt.Gamma * beta
+            prior = linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta))
         else:
             prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
         # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.
@@ -346,7 +368,7 @@ class StateEstimator:
             else:
                 gain = filt.L
                 self._p_missed = None
-            self.x_hat = prior + gain * e
+            self.x_hat = corrected_estimate(prior, gain, e)
         else:
             if self.mode == "full_ekf":
                 self.P = 0.5 * (p_prior + p_prior.T)

@@ -399,8 +399,9 @@ class VehicleDynamics:
         The internal grid does not depend on ``h``: whole steps of ``dt`` and one
         shorter last step for the remainder, so that any (variable) ``h`` works.
         """
-        return _integrate(self.constants, self._wing, self._propeller, _float_state(s), float(beta), float(nu),
-                          float(h), float(dt))
+        # A tuple (the plant's own state, floats) goes as it is; anything else is made one of floats.
+        return _integrate(self.constants, self._wing, self._propeller, s if type(s) is tuple else _float_state(s),
+                          float(beta), float(nu), float(h), float(dt))
 
     def kinetic_energy(self, s: tuple) -> float:
         """Kinetic energy 0.5 v^T M_I v (J) of the body velocities v = (u, w, q)."""

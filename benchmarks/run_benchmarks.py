@@ -59,6 +59,8 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 PARTS = ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "libcosim", "breakdown", "memory",
          "sweep")
+#: parts measured in interleaved rounds (see main)
+ROUND_PARTS = ("monolithic", "pycontrol", "master", "same_loop", "fmpy")
 #: rows of the same-loop part: our runs on the estimator of the python-control loop (the linear LQG observer)
 SAME_LOOP_ROWS = ("monolithic_lin", "master_lin")
 
@@ -790,7 +792,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     p(f"versions: fmpy {m['fmpy']}, python-control {m['control']}, libcosimpy {m['libcosimpy']}, "
       f"distributed {m['distributed']}")
     p(f"scenario {cfg.scenario}, stop time {cfg.stop_time:g} s, step {cfg.step:g} s, SSP {cfg.ssp}, "
-      f"best of {cfg.repeat}")
+      f"best of {cfg.repeat} interleaved rounds")
     load = cfg.load_average
     p(f"load average (1 min) at start {load[0]:.2f}, at end {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     p("")
@@ -932,7 +934,8 @@ def main(argv=None) -> int:
                         help="the headline scenario with the estimator python-control runs (default fig03: linear)")
     parser.add_argument("--stop-time", type=float, default=100.0)
     parser.add_argument("--step", type=float, default=0.05)
-    parser.add_argument("--repeat", type=int, default=3, help="repetitions of each throughput run (best kept)")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="interleaved rounds of the throughput runs, the best of each kept (default 5)")
     parser.add_argument("--only", nargs="+", choices=PARTS, default=None, help="run only these parts")
     parser.add_argument("--skip", nargs="+", choices=PARTS, default=[], help="skip these parts")
     parser.add_argument("--memory-stop-time", type=float, default=3600.0)
@@ -958,7 +961,29 @@ def main(argv=None) -> int:
     # breakdown before libcosim: libcosim's derived overhead uses the crossing cost measured here.
     order = [p for p in ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "breakdown", "libcosim",
                          "memory", "sweep") if p in parts]
-    for part in order:
+    # The throughput parts run in rounds, each round every part once, the best round of each row kept: a
+    # shared machine's speed drifts by tens of per cent over a minute, and interleaving keeps that drift out
+    # of the ratios (part after part, a ratio compared the machine at two different times).
+    rounds = [p for p in ROUND_PARTS if p in order]
+    for index in range(cfg.repeat):
+        for part in rounds:
+            started = time.perf_counter()
+            print(f"[{part}] round {index + 1}/{cfg.repeat} ...", file=sys.stderr, flush=True)
+            try:
+                once = argparse.Namespace(**{**vars(cfg), "repeat": 1})
+                fresh = bench_same_loop(once) if part == "same_loop" else {part: globals()[f"bench_{part}"](once)}
+                for key, row in fresh.items():
+                    kept = results.get(key)
+                    if kept is None or row["loop_s"] < kept["loop_s"]:
+                        row["wall_s"] = min(row["wall_s"], kept["wall_s"]) if kept else row["wall_s"]
+                        results[key] = row
+                    else:
+                        kept["wall_s"] = min(kept["wall_s"], row["wall_s"])
+            except Exception as exc:  # noqa: BLE001 - a peer tool failing must not stop the others
+                errors[part] = f"{type(exc).__name__}: {exc}"
+                traceback.print_exc(file=sys.stderr)
+            print(f"[{part}] {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+    for part in (p for p in order if p not in rounds):
         started = time.perf_counter()
         print(f"[{part}] running ...", file=sys.stderr, flush=True)
         try:
