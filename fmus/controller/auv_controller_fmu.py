@@ -7,12 +7,15 @@ internal estimator (same code as estimator.fmu) driven by the measured
 altitude deviation, so this FMU closes the loop on its own.
 """
 
+import operator
+
 import numpy as np
 from auv_fmu_adapter import ComponentSlave, hold_module_dict
 
 hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 _STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
+_pick_state = operator.itemgetter(*_STATE_INPUTS)
 
 
 class AuvController(ComponentSlave):
@@ -46,8 +49,7 @@ class AuvController(ComponentSlave):
 
     def advance(self, step_size):
         values, x_hat = self.values, self.x_hat
-        for i, name in enumerate(_STATE_INPUTS):
-            x_hat[i] = values[name]
+        x_hat[:] = _pick_state(values)  # one assignment from a tuple
         self.model.step(step_size, values["u"], x_hat=x_hat, y=values["altitude_deviation"],
                         valid=values["altitude_valid"] >= 0.5)
 

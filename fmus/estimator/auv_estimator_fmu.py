@@ -45,13 +45,13 @@ class AuvEstimator(ComponentSlave):
 
     @classmethod
     def read_outputs(cls, estimator):
-        w, q, theta, k, x_f = estimator.x_hat
+        w, q, theta, k, x_f = estimator.x_hat.tolist()  # Python floats, one call
         return {
-            "w_hat": float(w),
-            "q_hat": float(q),
-            "theta_hat": float(theta),
-            "k_hat": float(k),
-            "x_f_hat": float(x_f),
+            "w_hat": w,
+            "q_hat": q,
+            "theta_hat": theta,
+            "k_hat": k,
+            "x_f_hat": x_f,
             "f_hat": estimator.f_hat,
             "innovation": float(estimator.innovation),
             "normalised_innovation": float(estimator.normalised_innovation),
