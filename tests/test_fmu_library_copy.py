@@ -1,0 +1,101 @@
+"""Where the FMUs' bundled library is imported from, what they leave on sys.path, and FMUs reused by sweeps."""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def adapter(monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "fmus" / "common"))
+    return importlib.import_module("auv_fmu_adapter")
+
+
+def extracted_bundle(fmu: Path, into: Path) -> Path:
+    """The FMU's resources folder, unzipped as a host would."""
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(into)
+    return into / "resources"
+
+
+def test_bundle_is_imported_from_a_copy_named_by_its_digest(adapter, built_fmus, tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(adapter.CACHE_VARIABLE, str(cache))
+    resources = extracted_bundle(built_fmus["plant"], tmp_path / "plant")
+    digest = (resources / adapter.LIBRARY_DIGEST_FILE).read_text().strip()
+    copy = adapter._stable_copy(resources / "auv_cosim", digest)
+    assert copy == cache / "library" / digest / "auv_cosim"
+    assert adapter.library_digest(copy) == digest == adapter.library_digest(resources / "auv_cosim")
+    # a second extraction elsewhere (a new run) finds the same copy: numba's cache next to it stays valid
+    again = extracted_bundle(built_fmus["plant"], tmp_path / "plant_again")
+    assert adapter._stable_copy(again / "auv_cosim", digest) == copy
+    # the module is imported from the copy (this process's own import of it is put back afterwards)
+    name = f"auv_cosim_{digest[:16]}"
+    saved = {k: sys.modules.pop(k) for k in list(sys.modules) if k == name or k.startswith(name + ".")}
+    try:
+        lib = adapter.load_library(str(resources))
+        assert Path(lib.__file__).parent == copy
+    finally:
+        for key in [k for k in sys.modules if k == name or k.startswith(name + ".")]:
+            sys.modules.pop(key)
+        sys.modules.update(saved)
+
+
+def test_a_copy_edited_by_hand_is_not_used(adapter, built_fmus, tmp_path, monkeypatch):
+    monkeypatch.setenv(adapter.CACHE_VARIABLE, str(tmp_path / "cache"))
+    resources = extracted_bundle(built_fmus["plant"], tmp_path / "plant")
+    digest = (resources / adapter.LIBRARY_DIGEST_FILE).read_text().strip()
+    copy = adapter._stable_copy(resources / "auv_cosim", digest)
+    with open(copy / "vehicle.py", "a") as f:
+        f.write("\n# edited\n")
+    assert adapter._stable_copy(resources / "auv_cosim", digest) is None  # the bundle is imported in place
+
+
+def test_an_unwritable_cache_falls_back_to_the_bundle(adapter, built_fmus, tmp_path, monkeypatch):
+    blocker = tmp_path / "not_a_directory"
+    blocker.write_text("")
+    monkeypatch.setenv(adapter.CACHE_VARIABLE, str(blocker))
+    resources = extracted_bundle(built_fmus["plant"], tmp_path / "plant")
+    digest = (resources / adapter.LIBRARY_DIGEST_FILE).read_text().strip()
+    assert adapter._stable_copy(resources / "auv_cosim", digest) is None
+
+
+def test_runs_leave_no_fmu_resources_on_sys_path(packed_ssp):
+    from orchestrator.master import run_ssp
+
+    before = list(sys.path)
+    for _ in range(2):
+        run_ssp(str(packed_ssp), scenario="fig07", stop_time=0.5, progress=False)
+    assert sys.path == before  # pythonfmu adds the resources folder per instance; the adapter takes it off
+
+
+def test_sweep_runs_reuse_the_unzipped_fmus_with_the_same_results(packed_ssp, tmp_path):
+    from orchestrator.master import ExtractedFmus, run_ssp
+    from orchestrator.ssp_files import open_ssp
+
+    directory = open_ssp(str(packed_ssp), str(tmp_path / "ssp"))
+    extracted = ExtractedFmus()
+    first = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False, extracted=extracted)
+    folders = sorted(Path(entry[1]) for entry in extracted._entries.values())
+    second = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False, extracted=extracted)
+    assert sorted(Path(entry[1]) for entry in extracted._entries.values()) == folders and len(folders) == 3
+    fresh = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False)
+    for name in ("altitude", "beta", "w_hat"):
+        np.testing.assert_array_equal(first[name], second[name])
+        np.testing.assert_array_equal(first[name], fresh[name])
+    # a rebuilt FMU (new mtime and size) is unzipped again
+    fmu = next(Path(directory).rglob("plant.fmu"))
+    shutil.copyfile(fmu, tmp_path / "plant.fmu")
+    with zipfile.ZipFile(fmu, "a") as archive:
+        archive.writestr("documentation/extra.txt", "rebuilt")
+    extracted.get(str(fmu))
+    assert len(extracted._entries) == 4
