@@ -386,6 +386,11 @@ class ResultTable:
     """
 
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
+        # pandas and pyarrow are imported here, before the runs: imported at the first flush they took ~0.5 s
+        # of CPU from the workers while the runs were going (2 workers and this process on 2 cores).
+        import pandas  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
         self._last_flush = -math.inf
