@@ -309,12 +309,18 @@ class StateEstimator:
         # (None: the steady state of the sampled filter holds).
         self._p_missed: np.ndarray | None = None
 
+    _last_filter: tuple = (None, None)  #: (h, filter) of the last call: a master keeps its step
+
     def filter_for(self, h: float) -> SampledFilter:
         """The sampled filter for step ``h``, computed once per distinct step."""
+        last_h, last = self._last_filter
+        if h == last_h:
+            return last
         key = round(h, 12)
         filt = self._filters.get(key)
         if filt is None:
             filt = self._filters[key] = sampled_filter(self.model, self.Q_o, self.R_o, h)
+        self._last_filter = (h, filt)
         return filt
 
     def step(self, h: float, beta: float, y: float, valid: bool = True) -> np.ndarray:

@@ -359,6 +359,24 @@ def _integrate(k: tuple, wing_constants: tuple, propeller_constants: tuple, s: t
     return s
 
 
+@jit
+def _integrate_packed(c: np.ndarray, u: float, w: float, q: float, x: float, z: float, th: float, beta: float,
+                      nu: float, h: float, dt: float) -> tuple:
+    """:func:`_integrate` with its three tuples of constants packed in one float64 array ``c``.
+
+    ``c`` = :attr:`VehicleDynamics.constants` (21 values), then
+    ``VehicleParams._wing_constants`` (9) and ``VehicleParams._propeller_constants``
+    (12).  One array and scalars cost numba's dispatcher about 0.9 us, the
+    three tuples and the state tuple about 2 us: this is the plant's one
+    compiled call per communication step.
+    """
+    k = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15],
+         c[16], c[17], c[18], c[19], c[20])
+    wing_constants = (c[21], c[22], c[23], c[24], c[25], c[26], c[27], c[28], c[29])
+    propeller_constants = (c[30], c[31], c[32], c[33], c[34], c[35], c[36], c[37], c[38], c[39], c[40], c[41])
+    return _integrate(k, wing_constants, propeller_constants, (u, w, q, x, z, th), beta, nu, h, dt)
+
+
 class VehicleDynamics:
     """Right-hand side of Eqs. (1)-(2) (:func:`body_rates`) with M_I^{-1} and the per-parameter constants
     precomputed.
@@ -366,7 +384,7 @@ class VehicleDynamics:
     Holds only derived constants of a :class:`VehicleParams`; no state.
     """
 
-    __slots__ = ("params", "constants", "_inertia", "_wing", "_propeller")
+    __slots__ = ("params", "constants", "_inertia", "_wing", "_propeller", "_packed")
 
     def __init__(self, params: VehicleParams):
         params.validate()
@@ -381,6 +399,7 @@ class VehicleDynamics:
             params.coriolis_sign * params.m, *params._restoring_constants, *minv))
         self._wing = params._wing_constants
         self._propeller = params._propeller_constants
+        self._packed = np.array(self.constants + self._wing + self._propeller)  # see _integrate_packed
 
     def derivatives(self, s: tuple, beta: float, nu: float) -> tuple:
         """Time derivative of the state ``s = (u, w, q, x_c, z_c, theta_c)``."""
@@ -399,9 +418,9 @@ class VehicleDynamics:
         The internal grid does not depend on ``h``: whole steps of ``dt`` and one
         shorter last step for the remainder, so that any (variable) ``h`` works.
         """
-        # A tuple (the plant's own state, floats) goes as it is; anything else is made one of floats.
-        return _integrate(self.constants, self._wing, self._propeller, s if type(s) is tuple else _float_state(s),
-                          float(beta), float(nu), float(h), float(dt))
+        u, w, q, x, z, th = s
+        return _integrate_packed(self._packed, float(u), float(w), float(q), float(x), float(z), float(th),
+                                 float(beta), float(nu), float(h), float(dt))
 
     def kinetic_energy(self, s: tuple) -> float:
         """Kinetic energy 0.5 v^T M_I v (J) of the body velocities v = (u, w, q)."""

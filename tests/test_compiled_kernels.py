@@ -107,3 +107,11 @@ def test_closed_loop_without_numba_matches(tmp_path):
         compiled, plain = np.array(runs["1"][key]), np.array(runs["0"][key])
         assert len(compiled) == 401
         np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-9)
+
+
+def test_packed_constants_give_the_tuple_kernels_result(dynamics):
+    """VehicleDynamics.integrate passes its constants as one array (cheaper dispatch): same result to the bit."""
+    for u, w, q, x, z, th, beta, nu in random_states(20, seed=5):
+        s = (u, w, q, x, z, th)
+        assert dynamics.integrate(s, beta, nu, 0.05, 0.01) == vehicle._integrate(
+            dynamics.constants, dynamics._wing, dynamics._propeller, s, beta, nu, 0.05, 0.01)

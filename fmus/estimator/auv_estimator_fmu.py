@@ -53,8 +53,8 @@ class AuvEstimator(ComponentSlave):
             "k_hat": k,
             "x_f_hat": x_f,
             "f_hat": estimator.f_hat,
-            "innovation": float(estimator.innovation),
-            "normalised_innovation": float(estimator.normalised_innovation),
+            "innovation": estimator.innovation,
+            "normalised_innovation": estimator.normalised_innovation,
             "rejected_count": float(estimator.rejected_count),
             "invalid_count": float(estimator.invalid_count),
         }

@@ -69,5 +69,5 @@ class AuvPlant(ComponentSlave):
             "theta_star": plant.theta_star,
             "f": plant.f,
             "floor_z": plant.floor_z,
-            "altitude_valid": float(getattr(plant, "altitude_valid", 1.0)),
+            "altitude_valid": plant.altitude_valid,
         }
