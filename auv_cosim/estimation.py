@@ -247,11 +247,9 @@ class NonlinearEstimatorModel:
         self.minv = np.linalg.inv(heave_pitch_inertia(vehicle))
         self.c_f = float(model.A[2, 4])
         self.a_f = float(model.A[4, 4])
-        # The same coefficients as Python floats for the scalar hot path (same IEEE products).
-        self._a = tuple(float(v) for v in self.a.ravel())
-        self._minv = tuple(float(v) for v in self.minv.ravel())
-        #: the constants ``c`` of :func:`estimator_rates`: A[:2, :2] and M^{-1} by rows, C_f, u0, a_f
-        self.constants = (*self._a, *self._minv, self.c_f, float(self.u0), self.a_f)
+        #: the constants ``c`` of :func:`estimator_rates`: A[:2, :2] and M^{-1} by rows, C_f, u0, a_f, as
+        #: Python floats (the same IEEE products as the arrays)
+        self.constants = tuple(float(v) for v in (*self.a.ravel(), *self.minv.ravel(), self.c_f, self.u0, self.a_f))
 
     def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
         """dx/dt of x = (w, q, theta, k, x_f), Eqs. (26)-(27)."""

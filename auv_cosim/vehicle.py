@@ -112,17 +112,17 @@ class VehicleParams:
     # All entries are floats, so that the compiled kernels see one type (tuples of float64).
     @cached_property
     def _wing_constants(self) -> tuple:
-        return (
-            float(self.C_zow),
-            float(self.C_xow),
+        return tuple(float(v) for v in (
+            self.C_zow,
+            self.C_xow,
             self.crossflow_coefficient,
-            float(bool(self.crossflow_abs)),
+            bool(self.crossflow_abs),
             self.c_w / (2.0 * math.pi * self.b_w),
             0.5 * self.rho * self.S_w,
             0.2 * self.c_w,
             self.d_aw,
-            float(bool(self.wing_moment_printed)),
-        )
+            bool(self.wing_moment_printed),
+        ))
 
     @cached_property
     def _propeller_constants(self) -> tuple:

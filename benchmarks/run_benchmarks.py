@@ -84,40 +84,42 @@ class Timers:
         """Median wall time of one call (s): robust to the other processes of a shared machine."""
         return float(np.median(self.durations[key])) if self.durations[key] else 0.0
 
+    def stamp(self, key: str, started: float) -> None:
+        """Record the first call of ``key`` (wall ``started`` and the process CPU time now)."""
+        if key not in self.first:
+            self.first[key] = started
+            self.first_cpu[key] = time.process_time()
+
+    def add(self, key: str, started: float, elapsed: float) -> None:
+        """One timed call of ``key``: started at ``started``, ``elapsed`` s long."""
+        self.total[key] += elapsed
+        self.calls[key] += 1
+        self.durations[key].append(elapsed)
+        self.starts[key].append(started)
+
     def timed(self, original, key: str):
         """``original`` wrapped to add its wall time to ``key`` (and stamp the first call)."""
-        total, calls, first, clock = self.total, self.calls, self.first, time.perf_counter
-        first_cpu, cpu_clock = self.first_cpu, time.process_time
-        durations, starts = self.durations[key].append, self.starts[key].append
+        clock, stamp, add = time.perf_counter, self.stamp, self.add
 
         def timed(*args, **kwargs):
             started = clock()
-            if key not in first:
-                first[key] = started
-                first_cpu[key] = cpu_clock()
+            stamp(key, started)
             try:
                 return original(*args, **kwargs)
             finally:
-                elapsed = clock() - started
-                total[key] += elapsed
-                calls[key] += 1
-                durations(elapsed)
-                starts(started)
+                add(key, started, clock() - started)
         return timed
 
     def wrap(self, owner, attribute: str, key: str, first_only: bool = False):
         own = isinstance(owner, type) and attribute in owner.__dict__
         original = getattr(owner, attribute)
-        first, clock = self.first, time.perf_counter
-        first_cpu, cpu_clock = self.first_cpu, time.process_time
+        clock, stamp = time.perf_counter, self.stamp
 
         # functools.wraps keeps the signature: fmpy derives the ctypes argtypes of fmi2* from the annotations
         if first_only:  # just stamp the first call (cheap)
             @functools.wraps(original)
             def stamped(*args, **kwargs):
-                if key not in first:
-                    first[key] = clock()
-                    first_cpu[key] = cpu_clock()
+                stamp(key, clock())
                 return original(*args, **kwargs)
             setattr(owner, attribute, stamped)
         else:
@@ -137,8 +139,10 @@ class Timers:
 def wrap_fmpy(timers: Timers, full: bool = False):
     """Time FMU2Slave.doStep (and fmi2SetReal/fmi2GetReal with ``full``); stamp the first terminate.
 
-    Also times the same calls of our master, which calls the ctypes functions
-    of ``FMU2Slave.dll`` directly (its step plan, :meth:`FmuSystem._step_plan`).
+    Also times the same calls of our master, which does not go through
+    FMU2Slave's methods: its Python step calls the ctypes functions of
+    :meth:`FmuSystem._step_plan` (wrapped here), its C step sums the time
+    inside each FMI function itself (read here after each macro step).
     """
     from fmpy.fmi2 import FMU2Slave
 
@@ -166,7 +170,8 @@ def wrap_fmpy(timers: Timers, full: bool = False):
     # The C step (orchestrator/_stepper.c) calls the FMUs from C and sums the time inside each FMI function
     # itself (FmuSystem.fmi_seconds); one "doStep" entry per macro step, stamped at the step's start.
     original_step = FmuSystem.step
-    clock, first, first_cpu = time.perf_counter, timers.first, timers.first_cpu
+    clock = time.perf_counter
+    keys = [(key, index) for key, index in (("doStep", 1), ("setReal", 0), ("getReal", 2)) if key == "doStep" or full]
 
     def timed_step(self, t, h):
         if self.stepper != "c":
@@ -174,18 +179,12 @@ def wrap_fmpy(timers: Timers, full: bool = False):
         seconds = self.fmi_seconds
         before = (seconds[0], seconds[1], seconds[2])
         started = clock()
-        if "doStep" not in first:
-            first["doStep"], first_cpu["doStep"] = started, time.process_time()
+        timers.stamp("doStep", started)
         try:
             return original_step(self, t, h)
         finally:
-            for key, index in (("doStep", 1), ("setReal", 0), ("getReal", 2)):
-                if key == "doStep" or full:
-                    elapsed = seconds[index] - before[index]
-                    timers.total[key] += elapsed
-                    timers.calls[key] += 1
-                    timers.durations[key].append(elapsed)
-                    timers.starts[key].append(started)
+            for key, index in keys:
+                timers.add(key, started, seconds[index] - before[index])
 
     FmuSystem.step = timed_step
     timers._undo.append((FmuSystem, "step", original_step))

@@ -32,11 +32,11 @@ from __future__ import annotations
 import difflib
 import math
 import operator
+import ctypes
 import os
 import sys
 import tempfile
 import time
-import ctypes
 from ctypes import byref
 from dataclasses import dataclass
 
@@ -246,8 +246,11 @@ class _Slave:
 
 
 #: Environment variable choosing the master's step: "c" (default when orchestrator._stepper is built) or
-#: "python" (the same loop in Python; the benchmark's instrumented breakdown uses it).
+#: "python" (the same loop in Python, on fmpy's ctypes functions).
 STEPPER_VARIABLE = "AUV_COSIM_STEPPER"
+
+#: The FMI functions of one slave's macro step, in the order called (and of the C step's failure codes).
+STEP_FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 
 
 def _c_stepper():
@@ -280,8 +283,6 @@ def _gil_keeping(dll, functions: list) -> list:
     GIL through its whole doStep.  ``PyDLL`` of the same path is the same
     loaded library (dlopen counts references), with the argtypes fmpy set.
     """
-    import ctypes
-
     library = ctypes.PyDLL(dll._name)
     kept = []
     for function in functions:
@@ -331,7 +332,7 @@ def _set_values(fmu, variables: dict, values: dict) -> None:
 
 
 class ExtractedFmus:
-    """FMUs unzipped once per process and reused by later runs (a sweep's runs on one worker).
+    """FMUs unzipped once and reused by later runs of this process (a sweep's runs on one worker).
 
     Keyed by (path, mtime, size): a rebuilt FMU is unzipped again.  Unzipping
     the three FMUs was 0.13 s of a 0.5 s run; one directory per FMU also means
@@ -339,8 +340,10 @@ class ExtractedFmus:
     directories live in one temporary directory removed at interpreter exit.
     """
 
-    def __init__(self):
-        self._root: str | None = None
+    def __init__(self, root: str | None = None):
+        #: folder of the unzipped FMUs: ``root`` (the caller removes it), else a temporary one made on first
+        #: use and removed at interpreter exit
+        self._root = root
         self._entries: dict = {}
 
     def get(self, path: str) -> tuple:
@@ -367,8 +370,9 @@ class FmuSystem:
     """The FMUs of an SSD, instantiated, parametrised and initialised, ready to be stepped."""
 
     def __init__(self, system, workdir: str, extracted: "ExtractedFmus | None" = None):
-        from fmpy import extract, read_model_description
-
+        """``extracted``: FMUs unzipped by earlier runs; without it they are unzipped into ``workdir``."""
+        if extracted is None:
+            extracted = ExtractedFmus(workdir)
         self.system = system
         self.model_descriptions = {}
         self.unzipdirs = {}
@@ -377,11 +381,7 @@ class FmuSystem:
             if not os.path.isfile(path):
                 raise UserError(f"{system.path}: component {c.name!r}: FMU {c.source} does not exist in the SSP")
             try:
-                if extracted is not None:
-                    self.model_descriptions[c.name], self.unzipdirs[c.name] = extracted.get(path)
-                else:
-                    self.model_descriptions[c.name] = read_model_description(path, validate=False)
-                    self.unzipdirs[c.name] = extract(path, unzipdir=os.path.join(workdir, "fmu_" + c.name))
+                self.model_descriptions[c.name], self.unzipdirs[c.name] = extracted.get(path)
             except Exception as exc:  # fmpy raises plain exceptions for broken FMUs
                 raise UserError(f"{system.path}: component {c.name!r}: cannot read FMU {c.source}: {exc}") from None
             if self.model_descriptions[c.name].coSimulation is None:
@@ -491,7 +491,7 @@ class FmuSystem:
             return code == 0
         k, status = divmod(code - 16, 8)
         k, call = divmod(k, 3)
-        self._refused(k, ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[call], status)
+        self._refused(k, STEP_FUNCTIONS[call], status)
 
     def _prepare_c_step(self) -> None:
         """The plan of orchestrator/_stepper.c: one _StepperSlave per slave, arrays kept alive here."""
@@ -501,8 +501,7 @@ class FmuSystem:
             component = s.fmu.component
             entry.component = component.value if isinstance(component, ctypes.c_void_p) else component
             entry.set_real, entry.do_step, entry.get_real = (
-                ctypes.cast(getattr(s.fmu.dll, name), ctypes.c_void_p).value
-                for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+                ctypes.cast(getattr(s.fmu.dll, name), ctypes.c_void_p).value for name in STEP_FUNCTIONS)
             in_src = (ctypes.c_long * len(s.in_src))(*s.in_src)
             self._c_keep += [s.in_vr_array, s.in_values, in_src, s.out_vr_array]
             entry.in_vrs, entry.n_in = ctypes.addressof(s.in_vr_array), len(s.in_vrs)
@@ -541,7 +540,7 @@ class FmuSystem:
 
     @staticmethod
     def _step_plan(s) -> tuple:
-        functions = [getattr(s.fmu.dll, name) for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")]
+        functions = [getattr(s.fmu.dll, name) for name in STEP_FUNCTIONS]
         if s.python_fmu:
             functions = _gil_keeping(s.fmu.dll, functions)
         set_real, do_step, get_real = functions
@@ -853,8 +852,7 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
             interrupt.__exit__()
             if fmus is not None:
                 fmi_time = {"stepper": getattr(fmus, "stepper", None),
-                            **dict(zip(("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"),
-                                       getattr(fmus, "fmi_seconds", (0.0,) * 3)))}
+                            **dict(zip(STEP_FUNCTIONS, getattr(fmus, "fmi_seconds", (0.0,) * 3)))}
                 fmus.free()
     rows = recorder.results()
     result = RunResult({} if rows is None else {name: rows[:, i] for i, name in enumerate(COLUMNS)})

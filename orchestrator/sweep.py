@@ -18,6 +18,7 @@ unless the design sets ``estimator.X`` itself.
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import itertools
 import json
@@ -315,15 +316,14 @@ def simulate(spec: RunSpec) -> dict:
 #: Per worker process: SSP archive (path, mtime, size) -> its extracted directory, so the runs of
 #: a sweep on one worker unpack the archive once (run_ssp takes an extracted directory too).
 _EXTRACTED_SSP: dict = {}
-_EXTRACTED_FMUS = []  #: per worker process: the one ExtractedFmus its runs share
 
 
+@functools.cache
 def _extracted_fmus():
+    """Per worker process: the one ExtractedFmus its runs share."""
     from .master import ExtractedFmus
 
-    if not _EXTRACTED_FMUS:
-        _EXTRACTED_FMUS.append(ExtractedFmus())
-    return _EXTRACTED_FMUS[0]
+    return ExtractedFmus()
 
 
 def _ssp_directory(ssp_path: str) -> str:

@@ -134,6 +134,17 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
         return None
 
 
+def tuple_getter(names):
+    """``f(mapping)`` -> the tuple of ``mapping[name]`` for ``names``, in one C call (``operator.itemgetter``).
+
+    itemgetter of a single name returns the value itself, not a 1-tuple; this always gives a tuple.
+    """
+    if len(names) == 1:
+        name = names[0]
+        return lambda mapping: (mapping[name],)
+    return operator.itemgetter(*names) if names else (lambda mapping: ())
+
+
 def forget_resources_path(resources) -> None:
     """Take the FMU's resources folder off ``sys.path`` again, once the script and its imports are loaded.
 
@@ -217,9 +228,7 @@ class ComponentSlave(Fmi2Slave):
         self.failure: str | None = None
         self.fmi_status = STATUS_OK
         self._input_names = tuple(name for name, *_ in self.inputs)
-        # a tuple of the input values in one C call (also for one input: the names twice, a 2-tuple)
-        names = self._input_names * (2 if len(self._input_names) == 1 else 1)
-        self._pick_inputs = operator.itemgetter(*names) if names else (lambda values: ())
+        self._pick_inputs = tuple_getter(self._input_names)
         self.register_variable(
             Integer(
                 STATUS_VARIABLE,
@@ -294,10 +303,7 @@ class ComponentSlave(Fmi2Slave):
         if None in names:
             getters = [self._real_getters[vr] for vr in vrs]  # KeyError: not a Real
             return lambda: [float(g()) for g in getters]
-        if len(names) == 1:
-            name = names[0]
-            return lambda: [self.values[name]]
-        pick = operator.itemgetter(*names)
+        pick = tuple_getter(names)
         return lambda: list(pick(self.values))
 
     def _real_writer(self, vrs: tuple):

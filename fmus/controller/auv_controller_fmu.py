@@ -7,15 +7,13 @@ internal estimator (same code as estimator.fmu) driven by the measured
 altitude deviation, so this FMU closes the loop on its own.
 """
 
-import operator
-
 import numpy as np
-from auv_fmu_adapter import ComponentSlave, hold_module_dict
+from auv_fmu_adapter import ComponentSlave, hold_module_dict, tuple_getter
 
 hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 _STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
-_pick_state = operator.itemgetter(*_STATE_INPUTS)
+_pick_state = tuple_getter(_STATE_INPUTS)
 
 
 class AuvController(ComponentSlave):
