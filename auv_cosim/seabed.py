@@ -36,6 +36,19 @@ def _check_slope(name: str, value: float) -> None:
              f"seabed parameter {name}={value!r} must be a slope angle in (-pi/2, pi/2) rad")
 
 
+class _FromValueAndDerivatives:
+    """z, dz and d2z of a profile whose ``z_dz_d2z`` computes the three together (one evaluation)."""
+
+    def z(self, x: float) -> float:
+        return self.z_dz_d2z(x)[0]
+
+    def dz(self, x: float) -> float:
+        return self.z_dz_d2z(x)[1]
+
+    def d2z(self, x: float) -> float:
+        return self.z_dz_d2z(x)[2]
+
+
 @dataclass(frozen=True)
 class InclinedLine:
     """Inclined line z*(x) = z0 - tan(slope) x; a positive slope (rad) climbs (Figs. 3, 7)."""
@@ -156,7 +169,7 @@ class QuasiSinusoid:
 
 
 @dataclass(frozen=True)
-class RandomRoughFloor:
+class RandomRoughFloor(_FromValueAndDerivatives):
     """Seeded band-limited random floor for Monte Carlo runs, optionally on a mean slope.
 
     z*(x) = z0 - tan(mean_slope) x + sum_i a_i sin(k_i x + phi_i), i = 1..components,
@@ -216,15 +229,6 @@ class RandomRoughFloor:
             d2z -= k * k * s
         return z, dz, d2z
 
-    def z(self, x: float) -> float:
-        return self.z_dz_d2z(x)[0]
-
-    def dz(self, x: float) -> float:
-        return self.z_dz_d2z(x)[1]
-
-    def d2z(self, x: float) -> float:
-        return self.z_dz_d2z(x)[2]
-
 
 def read_floor_csv(path: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Points (x, z) of a floor file: two comma-separated columns x (m), z (m, positive down).
@@ -276,7 +280,7 @@ def read_floor_csv(path: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
 
 
 @dataclass(frozen=True)
-class SplineFloor:
+class SplineFloor(_FromValueAndDerivatives):
     """Floor through measured points: natural cubic spline, linear beyond the ends (C2 everywhere).
 
     The spline is ``scipy.interpolate.CubicSpline(x, z, bc_type="natural")``,
@@ -328,15 +332,6 @@ class SplineFloor:
         c3, c2, c1, c0 = self.pieces[i]
         t = x - self.x[i]
         return ((c3 * t + c2) * t + c1) * t + c0, (3.0 * c3 * t + 2.0 * c2) * t + c1, 6.0 * c3 * t + 2.0 * c2
-
-    def z(self, x: float) -> float:
-        return self.z_dz_d2z(x)[0]
-
-    def dz(self, x: float) -> float:
-        return self.z_dz_d2z(x)[1]
-
-    def d2z(self, x: float) -> float:
-        return self.z_dz_d2z(x)[2]
 
 
 def make_profile(kind: str, **params):
