@@ -910,12 +910,17 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
             rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
             p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter, CLI and shutdown {rest:.1f} s + start-up "
-              f"{r['startup_s']:.1f} s (cluster, imports in each worker) + runs {r['execute_s']:.1f} s")
+              f"{r['startup_s']:.1f} s ({'imports, FMUs loaded' if label == 'serial' else 'the same, then the cluster'}) + "
+              f"runs {r['execute_s']:.1f} s")
             p(f"  {'':<10} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
         for label, value in (("end to end", s["speedup"]), ("runs only (after start-up)", s["speedup_execute"])):
             p(f"  speed-up 2 workers vs serial, {label + ':':<28}{value:5.2f}x (target >= 1.7x: "
               f"{'met' if value >= 1.7 else 'NOT met'})")
+        serial = s["serial"]
+        fixed = serial["wall_s"] - serial["execute_s"]
+        p(f"  bound: with the serial process's fixed {fixed:.1f} s and the runs exactly halved on a cluster that "
+          f"starts in no time, end to end would be {serial['wall_s'] / (fixed + serial['execute_s'] / 2):.2f}x")
         balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
         p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free"
           f" cores, before cluster start-up; not a wall-time measurement)")

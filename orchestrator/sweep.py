@@ -25,6 +25,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -435,12 +436,14 @@ class ResultTable:
 
 
 def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = None, scheduler: str | None = None,
-              serial: bool = False, progress: bool = True, retry_failed: bool = False) -> dict:
+              serial: bool = False, progress: bool = True, retry_failed: bool = False,
+              start_method: str | None = None) -> dict:
     """Run the specs not yet in ``table`` and add their rows as they finish.
 
     ``serial`` runs in this process (no Dask); else on ``scheduler`` (an
     existing Dask cluster) or an embedded ``LocalCluster`` with ``workers``
-    processes (one per core by default), one thread each.
+    processes (one per core by default), one thread each, started by
+    ``start_method`` (default :func:`worker_start_method`).
     Returns counts: total, skipped, ok, failed, the wall time (s) and its
     split: ``startup_s`` (cluster start and :func:`warm_up` of every worker,
     or of this process when serial), ``execute_s`` (the runs themselves, to
@@ -470,7 +473,7 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
                 record(run_one(spec))
             timing["execute_ended"] = time.perf_counter()
         else:
-            _run_on_dask(todo, record, workers, scheduler, timing)
+            _run_on_dask(todo, record, workers, scheduler, timing, start_method)
     finally:
         table.flush()
         bar.close()
@@ -502,21 +505,48 @@ def warm_up(spec: RunSpec) -> None:
             pass
 
 
-def _run_on_dask(todo, record, workers, scheduler, timing):
+def _run_on_dask(todo, record, workers, scheduler, timing, start_method):
     import logging
 
-    from distributed import Client, LocalCluster, as_completed
+    import dask
+    from distributed import Client, LocalCluster
 
-    cluster = None
     if scheduler:
         client = Client(scheduler, timeout=30)
-    else:
-        n = workers or os.cpu_count() or 1
+        _submit_and_collect(client, None, todo, record, timing)
+        return
+    start_method = start_method or worker_start_method()
+    if start_method == "fork":
+        warm_up(todo[0])  # here, once: the forked workers inherit the imports, the FMUs and the kernels
+    # On while the cluster lives: a nanny reads the setting again when it restarts a worker.
+    with dask.config.set({"distributed.worker.multiprocessing-method": start_method}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
         # failing run is reported through its row, not the log.
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.CRITICAL)
-        client = Client(cluster)
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.CRITICAL)
+        _submit_and_collect(Client(cluster), cluster, todo, record, timing)
+
+
+def worker_start_method() -> str:
+    """How the embedded LocalCluster starts its workers by default: ``fork`` on Linux, else Dask's setting.
+
+    Dask's default, ``spawn``, starts each worker as a new interpreter that
+    imports distributed, numpy, scipy, python-control and fmpy again and loads
+    the FMUs and their compiled kernels: 2.4-4 s before the first run on two
+    cores, longer than a 16-run sweep's runs.  Forked from this process after
+    :func:`warm_up`, a worker has all of that and the cluster starts in about
+    0.2 s (docs/benchmarks.md).  macOS and Windows cannot fork safely, so
+    there Dask's ``distributed.worker.multiprocessing-method`` holds;
+    ``auv-cosim sweep --worker-start`` chooses explicitly.
+    """
+    import dask
+
+    return "fork" if sys.platform.startswith("linux") else dask.config.get("distributed.worker.multiprocessing-method")
+
+
+def _submit_and_collect(client, cluster, todo, record, timing):
+    from distributed import as_completed
+
     try:
         client.run(warm_up, todo[0])  # on every worker, in parallel
         timing["execute_started"] = time.perf_counter()

@@ -147,3 +147,26 @@ def test_cosimulated_runs_equal_monolithic_ones(packed_ssp):
         assert cosim["final_altitude_error"] == pytest.approx(mono["final_altitude_error"], rel=1e-9, abs=1e-12)
     # and they do change the result
     assert rows[True][0]["max_abs_altitude_error"] != rows[True][1]["max_abs_altitude_error"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start_method", [None, "spawn"])  # None: fork on Linux
+def test_cosimulated_sweep_on_forked_or_spawned_workers_equals_serial(packed_ssp, tmp_path, start_method):
+    # Forked workers inherit this process's loaded FMUs and kernels (the default on Linux): their runs
+    # must be the same runs as in-process ones, and so must those of freshly spawned interpreters.
+    import os
+
+    points = sweep.grid_points(["controller.R_c=10,30"])
+    specs = sweep.make_specs("fig07", points, 2.0, 0.05, monolithic=False, ssp_path=packed_ssp)
+    table_path = tmp_path / "sweep.parquet"
+    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), workers=2, progress=False,
+                             start_method=start_method)
+    assert (counts["ok"], counts["failed"]) == (2, 0)
+    table = pd.read_parquet(table_path).set_index("run_id")
+    assert os.getpid() not in set(table["pid"])  # the runs ran in the workers
+    for spec in specs:
+        serial = sweep.run_one(spec)
+        assert serial["status"] == "ok", serial["error"]
+        for metric in ("max_abs_altitude_error", "final_altitude_error", "rms_altitude_error", "max_abs_beta"):
+            assert table.loc[spec.run_id, metric] == serial[metric], metric
+

@@ -53,6 +53,9 @@ def register(subparsers) -> None:
     where.add_argument("--workers", type=int, default=None,
                        help="workers of the embedded LocalCluster (default: one per core)")
     where.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--worker-start", choices=("fork", "spawn", "forkserver"), default=None,
+                   help="how the embedded LocalCluster starts its workers (default: fork on Linux, after this "
+                        "process has loaded the FMUs; else Dask's distributed.worker.multiprocessing-method)")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="box plot of a metric's distribution")
@@ -87,7 +90,8 @@ def run(args) -> int:
                                  args.trajectories, args.scenario_dir, samples)
         table = sweep.ResultTable(args.output)
         counts = sweep.run_sweep(specs, table, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
-                                 progress=not args.no_progress, retry_failed=args.retry_failed)
+                                 progress=not args.no_progress, retry_failed=args.retry_failed,
+                                 start_method=args.worker_start)
         sys.stdout.write(f"{counts['total']} runs: {counts['skipped']} already done, {counts['ok']} ok, "
                          f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s (start-up "
                          f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s, shutdown "
