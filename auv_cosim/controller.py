@@ -103,6 +103,7 @@ class Controller:
                 model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode, gating
             )
         self.K = self.design.K.ravel().copy()
+        self._K = tuple(self.K.tolist())  # for wing_angle's scalar sum
         self.speed = SpeedLoop(vehicle, design.u0, speed_loop or SpeedLoopParams())
         self.beta = 0.0
         self.beta_unsaturated = 0.0
@@ -111,17 +112,23 @@ class Controller:
     def nu(self) -> float:
         return self.speed.nu
 
-    def wing_angle(self, x_hat: np.ndarray) -> float:
-        """beta = sat(K x_hat, beta_max) (Eq. 20) for a state estimate x_hat."""
-        self.beta_unsaturated = float(self.K.dot(x_hat))  # ndarray.dot: 0.5 us, the @ operator 1.2 us
+    def wing_angle(self, x_hat) -> float:
+        """beta = sat(K x_hat, beta_max) (Eq. 20) for a state estimate x_hat = (w, q, theta, k, x_f).
+
+        ``x_hat``: an array or a sequence of 5 floats (what controller.fmu's inputs give).
+        """
+        # Five products summed in Python floats: 0.15 us, against 0.75 us for an array and K.dot.
+        k_w, k_q, k_theta, k_k, k_f = self._K
+        w, q, theta, k, x_f = x_hat.tolist() if isinstance(x_hat, np.ndarray) else x_hat
+        self.beta_unsaturated = k_w * w + k_q * q + k_theta * theta + k_k * k + k_f * x_f
         self.beta = saturate(self.beta_unsaturated, self.beta_max)
         return self.beta
 
-    def step(self, h: float, u: float, x_hat: np.ndarray | None = None, y: float | None = None,
+    def step(self, h: float, u: float, x_hat=None, y: float | None = None,
              valid: bool = True) -> tuple[float, float]:
         """One controller step; returns (beta [rad], nu [rev/s]).
 
-        In state-feedback mode pass ``x_hat``; in output-feedback mode pass the
+        In state-feedback mode pass ``x_hat`` (array or 5 floats); in output-feedback mode pass the
         measured altitude deviation ``y`` (m); the internal estimator is fed the
         beta applied over the step just ended; ``valid`` False (no new valid
         altimeter sample) makes it predict without updating.

@@ -134,15 +134,16 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
         return None
 
 
-def tuple_getter(names):
-    """``f(mapping)`` -> the tuple of ``mapping[name]`` for ``names``, in one C call (``operator.itemgetter``).
+def tuple_getter(keys):
+    """``f(container)`` -> the tuple of ``container[key]`` for ``keys``, in one C call (``operator.itemgetter``).
 
-    itemgetter of a single name returns the value itself, not a 1-tuple; this always gives a tuple.
+    Keys are names of a dict or indices of a tuple.  itemgetter of a single key returns the value
+    itself, not a 1-tuple; this always gives a tuple.
     """
-    if len(names) == 1:
-        name = names[0]
-        return lambda mapping: (mapping[name],)
-    return operator.itemgetter(*names) if names else (lambda mapping: ())
+    if len(keys) == 1:
+        key = keys[0]
+        return lambda container: (container[key],)
+    return operator.itemgetter(*keys) if keys else (lambda container: ())
 
 
 def forget_resources_path(resources) -> None:
@@ -186,7 +187,7 @@ class ComponentSlave(Fmi2Slave):
 
     Subclasses set :attr:`component`, :attr:`inputs` and :attr:`outputs` (tuples of
     ``(name, unit, description, default start)``), and implement :meth:`build`,
-    :meth:`advance` and :meth:`read_outputs`.
+    :meth:`advance` and :meth:`outputs_of`.
     """
 
     component = ""
@@ -204,15 +205,16 @@ class ComponentSlave(Fmi2Slave):
         raise NotImplementedError
 
     @classmethod
-    def read_outputs(cls, model) -> dict:
-        """Output values of ``model``, by name."""
+    def outputs_of(cls, model) -> tuple:
+        """Output values of ``model`` (Python floats), in the order of :attr:`outputs`."""
         raise NotImplementedError
 
     @classmethod
     def start_values(cls, lib) -> dict:
-        """Inputs' defaults and the outputs of the component built from default parameters."""
+        """Inputs' defaults and the outputs of the component built from default parameters, by name."""
         values = {name: start for name, _u, _d, start in cls.inputs}
-        values.update(cls.read_outputs(cls.build(lib, lib.parameters.defaults(cls.component))))
+        model = cls.build(lib, lib.parameters.defaults(cls.component))
+        values.update(zip((name for name, *_ in cls.outputs), cls.outputs_of(model)))
         return values
 
     # -- FMI callbacks -------------------------------------------------------------
@@ -223,7 +225,10 @@ class ComponentSlave(Fmi2Slave):
         )
         self.lib = load_library(self.resources)
         self.parameters = self.lib.parameters.defaults(self.component)
-        self.values = self._load_start_values()
+        start = self._load_start_values()
+        #: inputs by name (set by the master); outputs, in the order of :attr:`outputs`, after each step
+        self.values = {name: start[name] for name, *_ in self.inputs}
+        self.output_values = tuple(start[name] for name, *_ in self.outputs)
         self.model = None
         self.failure: str | None = None
         self.fmi_status = STATUS_OK
@@ -266,7 +271,7 @@ class ComponentSlave(Fmi2Slave):
                 ),
                 nested=False,
             )
-        for name, _unit, description, _start in self.outputs:
+        for index, (name, _unit, description, _start) in enumerate(self.outputs):
             self.register_variable(
                 Real(
                     name,
@@ -274,7 +279,7 @@ class ComponentSlave(Fmi2Slave):
                     variability=Fmi2Variability.continuous,
                     initial=Fmi2Initial.exact,
                     description=description,
-                    getter=self._value_getter(name),
+                    getter=self._output_getter(index),
                     setter=None,
                 ),
                 nested=False,
@@ -283,10 +288,10 @@ class ComponentSlave(Fmi2Slave):
     # -- Real values by value reference -------------------------------------------------
     # pythonfmu 0.7.0's Fmi2Slave.get_real/set_real look each reference up in self.vars, check its type
     # and call a lambda per value on every call.  A master asks for the same references every step, so
-    # each distinct list of references gets one reader/writer, built on first use: inputs and outputs
-    # live in self.values, so all-value lists are one operator.itemgetter call over that dict.  A list
-    # with other references (parameters) uses the per-variable getters; a non-Real falls back to
-    # pythonfmu's own methods (TypeError, as before).
+    # each distinct list of references gets one reader/writer, built on first use: a list of outputs is
+    # one operator.itemgetter call over the output_values tuple, a list of inputs one over the values
+    # dict.  A list with other references (parameters, or inputs and outputs mixed) uses the
+    # per-variable getters; a non-Real falls back to pythonfmu's own methods (TypeError, as before).
     _real_readers = None
     _real_writers = None
 
@@ -295,16 +300,20 @@ class ComponentSlave(Fmi2Slave):
         self._real_getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
         self._real_setters = {vr: v.setter for vr, v in self.vars.items() if isinstance(v, Real) and v.setter}
         inputs, outputs = [name for name, *_ in self.inputs], [name for name, *_ in self.outputs]
-        self._value_names = {vr: v.name for vr, v in self.vars.items() if v.name in inputs + outputs}
         self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in inputs}
+        self._output_indices = {vr: outputs.index(v.name) for vr, v in self.vars.items() if v.name in outputs}
 
     def _real_reader(self, vrs: tuple):
-        names = [self._value_names.get(vr) for vr in vrs]
-        if None in names:
-            getters = [self._real_getters[vr] for vr in vrs]  # KeyError: not a Real
-            return lambda: [float(g()) for g in getters]
-        pick = tuple_getter(names)
-        return lambda: list(pick(self.values))
+        indices = [self._output_indices.get(vr) for vr in vrs]
+        if None not in indices:
+            pick_outputs = tuple_getter(indices)
+            return lambda: list(pick_outputs(self.output_values))
+        names = [self._input_vrs.get(vr) for vr in vrs]
+        if None not in names:
+            pick_inputs = tuple_getter(names)
+            return lambda: list(pick_inputs(self.values))
+        getters = [self._real_getters[vr] for vr in vrs]  # KeyError: not a Real
+        return lambda: [float(g()) for g in getters]
 
     def _real_writer(self, vrs: tuple):
         names = [self._input_vrs.get(vr) for vr in vrs]  # outputs have no setter (TypeError, as in pythonfmu)
@@ -373,6 +382,9 @@ class ComponentSlave(Fmi2Slave):
     def _value_getter(self, name):
         return lambda: self.values[name]
 
+    def _output_getter(self, index):
+        return lambda: self.output_values[index]
+
     def _value_setter(self, name):
         def set_value(value):
             self.values[name] = value
@@ -389,7 +401,7 @@ class ComponentSlave(Fmi2Slave):
         self.fmi_status = STATUS_OK
         try:
             self.model = self.build(self.lib, self.parameters)
-            self.values.update(self.read_outputs(self.model))
+            self.output_values = self.outputs_of(self.model)
             self.failure = None
         except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
             self.model = None
@@ -417,7 +429,7 @@ class ComponentSlave(Fmi2Slave):
                     return False
         try:
             self.advance(step_size)
-            self.values.update(self.read_outputs(self.model))
+            self.output_values = self.outputs_of(self.model)
         except Exception as exc:  # a library refusal is a refused step, not a dead instance
             self._error(f"{self.instance_name}: step at t={current_time!r} s refused: {exc}")
             return False
@@ -431,6 +443,7 @@ class ComponentSlave(Fmi2Slave):
         return {
             "parameters": dict(self.parameters),
             "values": dict(self.values),
+            "output_values": self.output_values,
             "failure": self.failure,
             "fmi_status": self.fmi_status,
             "model": None if self.model is None else copy.deepcopy(self.model.get_state()),
@@ -439,6 +452,7 @@ class ComponentSlave(Fmi2Slave):
     def _set_fmu_state(self, state):
         self.parameters = dict(state["parameters"])
         self.values = dict(state["values"])
+        self.output_values = state["output_values"]
         self.failure = state["failure"]
         self.fmi_status = state["fmi_status"]
         if state["model"] is None:

@@ -7,7 +7,6 @@ internal estimator (same code as estimator.fmu) driven by the measured
 altitude deviation, so this FMU closes the loop on its own.
 """
 
-import numpy as np
 from auv_fmu_adapter import ComponentSlave, hold_module_dict, tuple_getter
 
 hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
@@ -37,20 +36,15 @@ class AuvController(ComponentSlave):
         ("beta_unsaturated", "rad", "wing angle K x_hat before saturation", 0.0),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.x_hat = np.zeros(5)
-
     @classmethod
     def build(cls, lib, parameters):
         return lib.parameters.make_controller(parameters)
 
     def advance(self, step_size):
-        values, x_hat = self.values, self.x_hat
-        x_hat[:] = _pick_state(values)  # one assignment from a tuple
-        self.model.step(step_size, values["u"], x_hat=x_hat, y=values["altitude_deviation"],
+        values = self.values
+        self.model.step(step_size, values["u"], x_hat=_pick_state(values), y=values["altitude_deviation"],
                         valid=values["altitude_valid"] >= 0.5)
 
     @classmethod
-    def read_outputs(cls, controller):
-        return {"beta": controller.beta, "nu": controller.nu, "beta_unsaturated": controller.beta_unsaturated}
+    def outputs_of(cls, controller):
+        return controller.beta, controller.nu, controller.beta_unsaturated

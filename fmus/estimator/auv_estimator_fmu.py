@@ -44,17 +44,12 @@ class AuvEstimator(ComponentSlave):
         self.model.step(step_size, values["beta"], values["altitude_deviation"], values["altitude_valid"] >= 0.5)
 
     @classmethod
-    def read_outputs(cls, estimator):
-        w, q, theta, k, x_f = estimator.x_hat.tolist()  # Python floats, one call
-        return {
-            "w_hat": w,
-            "q_hat": q,
-            "theta_hat": theta,
-            "k_hat": k,
-            "x_f_hat": x_f,
-            "f_hat": estimator.f_hat,
-            "innovation": estimator.innovation,
-            "normalised_innovation": estimator.normalised_innovation,
-            "rejected_count": float(estimator.rejected_count),
-            "invalid_count": float(estimator.invalid_count),
-        }
+    def outputs_of(cls, estimator):
+        return (
+            *estimator.x_hat.tolist(),  # w_hat, q_hat, theta_hat, k_hat, x_f_hat as Python floats, one call
+            estimator.f_hat,
+            estimator.innovation,
+            estimator.normalised_innovation,
+            float(estimator.rejected_count),
+            float(estimator.invalid_count),
+        )

@@ -54,20 +54,20 @@ class AuvPlant(ComponentSlave):
         self.model.step(step_size, self.values["beta"], self.values["nu"])
 
     @classmethod
-    def read_outputs(cls, plant):
-        return {
-            "altitude_deviation": plant.altitude_deviation,
-            "altitude": plant.altitude,
-            "altitude_error": plant.altitude - plant.config.y_d,
-            "u": plant.u,
-            "w": plant.w,
-            "q": plant.q,
-            "x_c": plant.x_c,
-            "z_c": plant.z_c,
-            "theta_c": plant.theta_c,
-            "theta": plant.theta,
-            "theta_star": plant.theta_star,
-            "f": plant.f,
-            "floor_z": plant.floor_z,
-            "altitude_valid": plant.altitude_valid,
-        }
+    def outputs_of(cls, plant):
+        return (
+            plant.altitude_deviation,
+            plant.altitude,
+            plant.altitude - plant.config.y_d,  # altitude_error
+            plant.u,
+            plant.w,
+            plant.q,
+            plant.x_c,
+            plant.z_c,
+            plant.theta_c,
+            plant.theta,
+            plant.theta_star,
+            plant.f,
+            plant.floor_z,
+            plant.altitude_valid,
+        )
