@@ -117,25 +117,26 @@ class GatingParams:
 
 
 @jit
-def linear_prediction(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, beta: float) -> np.ndarray:
-    """One-step prediction of the sampled linear model: x_{k+1|k} = Phi x_k + Gamma beta.
+def linear_prediction(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, beta: float, out: np.ndarray) -> None:
+    """One-step prediction of the sampled linear model into ``out``: x_{k+1|k} = Phi x_k + Gamma beta.
 
     Phi = e^{A h} and Gamma its zero-order-hold input vector (:class:`SampledFilter`).
+    ``out`` (not ``x``) receives the prediction: a compiled function that returns a
+    new array pays 0.8 us for it, twice the arithmetic and the call together.
     """
     n = x.shape[0]
-    out = np.empty(n)
     for i in range(n):
         acc = gamma[i] * beta
         for j in range(n):
             acc += phi[i, j] * x[j]
         out[i] = acc
-    return out
 
 
 @jit
-def corrected_estimate(prior: np.ndarray, gain: np.ndarray, innovation: float) -> np.ndarray:
-    """Measurement update x_{k+1|k+1} = x_{k+1|k} + L e with the innovation e = y - C x_{k+1|k}."""
-    return prior + gain * innovation
+def corrected_estimate(prior: np.ndarray, gain: np.ndarray, innovation: float, out: np.ndarray) -> None:
+    """Measurement update into ``out``: x_{k+1|k+1} = x_{k+1|k} + L e, innovation e = y - C x_{k+1|k}."""
+    for i in range(prior.shape[0]):
+        out[i] = prior[i] + gain[i] * innovation
 
 
 @jit
@@ -297,6 +298,7 @@ class StateEstimator:
         self.nonlinear = NonlinearEstimatorModel(vehicle, model)
         self._filters: dict[float, SampledFilter] = {}
         self.x_hat = np.zeros(5)
+        self._prior = np.empty(5)
         self.P: np.ndarray | None = None
         self.innovation = 0.0
         self.normalised_innovation = 0.0
@@ -337,7 +339,8 @@ class StateEstimator:
             raise ValueError(f"estimator input not finite: beta={beta!r}, altitude_deviation={y!r}")
         filt = self.filter_for(h)
         if self.mode == "linear":
-            prior = linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta))
+            prior = self._prior  # scratch: x_hat itself is a new array each step
+            linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta), prior)
         else:
             prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
         # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.
@@ -372,13 +375,14 @@ class StateEstimator:
             else:
                 gain = filt.L
                 self._p_missed = None
-            self.x_hat = corrected_estimate(prior, gain, e)
+            self.x_hat = np.empty(5)  # a new array: a caller may keep the last one
+            corrected_estimate(prior, gain, e, self.x_hat)
         else:
             if self.mode == "full_ekf":
                 self.P = 0.5 * (p_prior + p_prior.T)
             else:
                 self._p_missed = filt.P_prior if p_prior is None else p_prior
-            self.x_hat = prior
+            self.x_hat = prior.copy() if prior is self._prior else prior
         return self.x_hat
 
     def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:

@@ -142,7 +142,8 @@ def wrap_fmpy(timers: Timers, full: bool = False):
     Also times the same calls of our master, which does not go through
     FMU2Slave's methods: its Python step calls the ctypes functions of
     :meth:`FmuSystem._step_plan` (wrapped here), its C step sums the time
-    inside each FMI function itself (read here after each macro step).
+    inside each FMI function itself (read here from :meth:`FmuSystem.run`'s
+    per-step trace).
     """
     from fmpy.fmi2 import FMU2Slave
 
@@ -167,27 +168,26 @@ def wrap_fmpy(timers: Timers, full: bool = False):
     FmuSystem._step_plan = staticmethod(timed_plan)
     timers._undo.append((FmuSystem, "_step_plan", staticmethod(original_plan)))
 
-    # The C step (orchestrator/_stepper.c) calls the FMUs from C and sums the time inside each FMI function
-    # itself (FmuSystem.fmi_seconds); one "doStep" entry per macro step, stamped at the step's start.
-    original_step = FmuSystem.step
-    clock = time.perf_counter
-    keys = [(key, index) for key, index in (("doStep", 1), ("setReal", 0), ("getReal", 2)) if key == "doStep" or full]
+    # The C step (orchestrator/_stepper.c) calls the FMUs from C, runs many macro steps per call and
+    # writes each step's start and its time inside each FMI function into a trace (FmuSystem.run): one
+    # "doStep" entry per macro step, stamped at the step's start, like the Python step's three.
+    original_run = FmuSystem.run
+    keys = [(key, column) for key, column in (("setReal", 1), ("doStep", 2), ("getReal", 3)) if key == "doStep" or full]
 
-    def timed_step(self, t, h):
+    def traced_run(self, k_first, k_stop, h, n_steps, every, rows, trace=None):
         if self.stepper != "c":
-            return original_step(self, t, h)
-        seconds = self.fmi_seconds
-        before = (seconds[0], seconds[1], seconds[2])
-        started = clock()
-        timers.stamp("doStep", started)
-        try:
-            return original_step(self, t, h)
-        finally:
-            for key, index in keys:
-                timers.add(key, started, seconds[index] - before[index])
+            return original_run(self, k_first, k_stop, h, n_steps, every, rows, trace)
+        trace = np.zeros((k_stop - k_first, 4))
+        timers.stamp("doStep", time.perf_counter())  # the first call: the loop's start, wall and CPU
+        result = original_run(self, k_first, k_stop, h, n_steps, every, rows, trace)
+        for started, *seconds in trace[:result[1] - k_first + (result[0] == 2)].tolist():
+            timers.stamp("doStep", started)
+            for key, column in keys:
+                timers.add(key, started, seconds[column - 1])
+        return result
 
-    FmuSystem.step = timed_step
-    timers._undo.append((FmuSystem, "step", original_step))
+    FmuSystem.run = traced_run
+    timers._undo.append((FmuSystem, "run", original_run))
 
 
 def wrap_python_do_step(timers: Timers):
@@ -596,8 +596,9 @@ def bench_breakdown(cfg) -> dict:
 
     timers = Timers()
     wrap_fmpy(timers, full=True)
-    timers.wrap(recording.MemoryRecorder, "write", "recording")
-    timers.wrap(recording.CsvRecorder, "write", "recording")
+    for recorder in (recording.MemoryRecorder, recording.CsvRecorder):
+        timers.wrap(recorder, "write", "recording")
+        timers.wrap(recorder, "write_rows", "recording")  # the C step's rows, a block per return to Python
     import fmpy.fmi2
 
     original_instantiate = fmpy.fmi2.FMU2Slave.instantiate

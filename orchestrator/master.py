@@ -273,6 +273,14 @@ class _StepperSlave(ctypes.Structure):
                 ("n_out", ctypes.c_size_t), ("out_lo", ctypes.c_long)]
 
 
+class _StepperRun(ctypes.Structure):
+    """What the C run records and checks after each step; the layout of ``run_t`` in orchestrator/_stepper.c."""
+
+    _fields_ = [("plan", ctypes.c_void_p), ("n_slaves", ctypes.c_long), ("buffer", ctypes.c_void_p),
+                ("n_buffer", ctypes.c_long), ("seconds", ctypes.c_void_p), ("record_slots", ctypes.c_void_p),
+                ("n_record", ctypes.c_long), ("altitude_slot", ctypes.c_long), ("u_slot", ctypes.c_long)]
+
+
 def _gil_keeping(dll, functions: list) -> list:
     """The same FMI functions of ``dll`` called without releasing the GIL (``ctypes.PyDLL``).
 
@@ -454,12 +462,12 @@ class FmuSystem:
             self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)
         #: wall time (s) inside fmi2SetReal, fmi2DoStep and fmi2GetReal, summed by the C step
         self.fmi_seconds = (ctypes.c_double * 3)()
-        if self.stepper == "c":
-            self._prepare_c_step()
         self.record_slots = [slot[SIGNAL_SOURCES[column]] for column in SIGNAL_NAMES]
         self._recorded = operator.itemgetter(*self.record_slots)  # one C call for the row's values
         self.altitude_slot = slot[SIGNAL_SOURCES["altitude"]]
         self.u_slot = slot[SIGNAL_SOURCES["u"]]
+        if self.stepper == "c":
+            self._prepare_c_step()
 
     @staticmethod
     def _call(slave, what, function, *args, **kwargs):
@@ -484,6 +492,65 @@ class FmuSystem:
             return self._step_c(t, h)
         return self._step_python(t, h)
 
+    def run(self, k_first: int, k_stop: int, h: float, n_steps: int, every: int, rows, trace=None) -> tuple:
+        """Steps ``k_first``, ``k_first + 1``, ... at t = k h, recording rows into ``rows``; ``(code, k, n_rows)``.
+
+        After each step k + 1 is healthy when every value is finite and the
+        altitude and u are > 0; its row (t, then the recorded columns) goes to
+        ``rows[n_rows]`` when k + 1 is a multiple of ``every``, the last step
+        ``n_steps`` or unhealthy.  Stops after step ``k_stop - 1``, when
+        ``rows`` (a C-contiguous float64 ``(max_rows, len(COLUMNS))`` array)
+        is full (code 0), after an unhealthy step (code 1, its row last) or
+        when an FMU refuses a call (code 2: ``k`` is that step, no row;
+        :attr:`refusal` holds fmpy's ``FMICallException``, :attr:`failed` the
+        slave).  ``k``: the next step to run.  ``trace``: optional float64
+        ``(k_stop - k_first, 4)`` array receiving each step's start
+        (``time.perf_counter``) and its seconds inside ``fmi2SetReal``,
+        ``fmi2DoStep`` and ``fmi2GetReal`` (the benchmark's per-step figures;
+        0 with the Python step, which does not time its calls).  The C step does all of it in one call;
+        :meth:`_run_python` is the same in Python.
+        """
+        if self.stepper != "c":
+            return self._run_python(k_first, k_stop, h, n_steps, every, rows, trace)
+        code, k, n_rows = self._c_run(self._c_run_address, h, n_steps, every, k_first, k_stop, rows.ctypes.data,
+                                      len(rows), None if trace is None else trace.ctypes.data)
+        if code >= 16:
+            slave, status = divmod(code - 16, 8)
+            slave, call = divmod(slave, 3)
+            self.refusal = self._refusal(slave, STEP_FUNCTIONS[call], status)
+            code = 2
+        return code, k, n_rows
+
+    def _run_python(self, k_first, k_stop, h, n_steps, every, rows, trace) -> tuple:
+        from fmpy.fmi1 import FMICallException
+
+        buf, recorded, altitude_slot, u_slot = self.buffer, self._recorded, self.altitude_slot, self.u_slot
+        clock, seconds = time.perf_counter, self.fmi_seconds
+        n_rows, k = 0, k_first
+        while k < k_stop:
+            if trace is not None:
+                started, before = clock(), seconds[:]
+            try:
+                finite = self._step_python(k * h, h)
+            except FMICallException as exc:
+                self.refusal = exc
+                return 2, k, n_rows
+            if trace is not None:
+                trace[k - k_first] = (started, *(after - was for after, was in zip(seconds[:], before)))
+            k += 1
+            healthy = finite and buf[altitude_slot] > 0.0 and buf[u_slot] > 0.0
+            if k % every == 0 or k == n_steps or not healthy:
+                rows[n_rows, 0] = k * h
+                rows[n_rows, 1:] = recorded(buf)
+                n_rows += 1
+            if not healthy:
+                return 1, k, n_rows
+            if n_rows == len(rows):
+                break
+        return 0, k, n_rows
+
+    refusal = None
+
     def _step_c(self, t: float, h: float) -> bool:
         code = self._c_step(self._c_plan_address, self._c_slaves, self._c_buffer_address, self._c_width,
                             t, h, self._c_seconds_address)
@@ -491,7 +558,7 @@ class FmuSystem:
             return code == 0
         k, status = divmod(code - 16, 8)
         k, call = divmod(k, 3)
-        self._refused(k, STEP_FUNCTIONS[call], status)
+        raise self._refusal(k, STEP_FUNCTIONS[call], status)
 
     def _prepare_c_step(self) -> None:
         """The plan of orchestrator/_stepper.c: one _StepperSlave per slave, arrays kept alive here."""
@@ -507,11 +574,17 @@ class FmuSystem:
             entry.in_vrs, entry.n_in = ctypes.addressof(s.in_vr_array), len(s.in_vrs)
             entry.in_values, entry.in_src = ctypes.addressof(s.in_values), ctypes.addressof(in_src)
             entry.out_vrs, entry.n_out, entry.out_lo = ctypes.addressof(s.out_vr_array), len(s.out_vrs), s.out_lo
-        self._c_step = _c_stepper().step
+        self._c_step, self._c_run = _c_stepper().step, _c_stepper().run
         self._c_slaves, self._c_width = len(self.slaves), len(self.buffer)
         self._c_plan_address = ctypes.addressof(plan)
         self._c_buffer_address = ctypes.addressof(self.buffer)
         self._c_seconds_address = ctypes.addressof(self.fmi_seconds)
+        record_slots = (ctypes.c_long * len(self.record_slots))(*self.record_slots)
+        run = _StepperRun(self._c_plan_address, len(self.slaves), self._c_buffer_address, len(self.buffer),
+                          self._c_seconds_address, ctypes.addressof(record_slots), len(self.record_slots),
+                          self.altitude_slot, self.u_slot)
+        self._c_keep += [record_slots, run]
+        self._c_run_address = ctypes.addressof(run)
 
     def _step_python(self, t: float, h: float) -> bool:
         buf = self.buffer
@@ -526,13 +599,13 @@ class FmuSystem:
                 in_values[:] = [buf[i] for i in in_src]
                 status = set_real(component, in_vrs, n_in, in_values)
                 if status > 1:
-                    self._refused(k, "fmi2SetReal", status)
+                    raise self._refusal(k, "fmi2SetReal", status)
             status = do_step(component, t, h, 1)
             if status > 1:
-                self._refused(k, "fmi2DoStep", status)
+                raise self._refusal(k, "fmi2DoStep", status)
             status = get_real(component, out_vrs, n_out, out_values)
             if status > 1:
-                self._refused(k, "fmi2GetReal", status)
+                raise self._refusal(k, "fmi2GetReal", status)
             buf[lo:hi] = out_values[:]  # [:] is a list: 1.1 us vs 3.3 us iterating ctypes
         return math.isfinite(sum(buf))
 
@@ -547,11 +620,12 @@ class FmuSystem:
         return (s.fmu.component, set_real, s.in_vr_array, len(s.in_vrs), s.in_values, s.in_src,
                 do_step, get_real, s.out_vr_array, len(s.out_vrs), s.out_values, s.out_lo, s.out_hi)
 
-    def _refused(self, k: int, function: str, status: int):
+    def _refusal(self, k: int, function: str, status: int):
+        """fmpy's exception for slave ``k``'s refused ``function``; :attr:`failed` names the slave for failure()."""
         from fmpy.fmi1 import FMICallException
 
-        self.failed = self.slaves[k]  # for failure(): which FMU refused
-        raise FMICallException(function=function, status=status)
+        self.failed = self.slaves[k]
+        return FMICallException(function=function, status=status)
 
     failed = None
 
@@ -652,6 +726,8 @@ def _stopped_error(exc) -> UserError:
 
 
 def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
+    import numpy as np
+
     from auv_cosim.faults import RunStopped
 
     h, n, every = settings.step_size, settings.n_steps, settings.record_every
@@ -661,29 +737,30 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
         _check_row_health(first)
     except RunStopped as exc:
         raise _stopped_error(exc) from None
-    buf, altitude_slot, u_slot = fmus.buffer, fmus.altitude_slot, fmus.u_slot
-    chunk = max(1, n // 200)
-    for k in range(n):
-        t = k * h
+    # Between two returns to Python: the progress bar's unit, at most CHUNK_STEPS (the Ctrl-C latency).
+    chunk = max(1, min(n // 200, CHUNK_STEPS))
+    rows = np.empty((chunk, len(COLUMNS)))  # at most one row per step
+    k = 0
+    while k < n:
         if interrupt.raised:
             raise KeyboardInterrupt
-        try:
-            finite = fmus.step(t, h)
-        except Exception as exc:
+        code, k_next, n_rows = fmus.run(k, min(n, k + chunk), h, n, every, rows)
+        recorder.write_rows(rows[:n_rows])
+        if code == 2:
             interrupt.check()
-            raise fmus.failure(exc, t) from None
-        k1 = k + 1
-        healthy = finite and buf[altitude_slot] > 0.0 and buf[u_slot] > 0.0
-        if k1 % every == 0 or k1 == n or not healthy:
-            row = fmus.row(k1 * h)
-            recorder.write(row)
-            if not healthy:
-                try:
-                    _check_row_health(row)
-                except RunStopped as exc:
-                    raise _stopped_error(exc) from None
-        if bar is not None and k1 % chunk == 0:
-            bar.update(chunk)
+            raise fmus.failure(fmus.refusal, k_next * h) from None
+        if code == 1:
+            try:
+                _check_row_health(tuple(rows[n_rows - 1].tolist()))
+            except RunStopped as exc:
+                raise _stopped_error(exc) from None
+        if bar is not None:
+            bar.update(k_next - k)
+        k = k_next
+
+
+#: most macro steps the master runs between two looks at Ctrl-C and the progress bar
+CHUNK_STEPS = 256
 
 
 def _start_monolithic(values: dict, settings: RunSettings):

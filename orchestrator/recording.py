@@ -104,6 +104,21 @@ class _Rows:
         self.count += 1
         self.last_time = row[0]
 
+    def add_rows(self, block: np.ndarray) -> None:
+        """The rows of a ``(m, columns)`` float64 array, as :meth:`add` of each would."""
+        m = len(block)
+        if not m:
+            return
+        if self._array is not None:
+            while self.count + m > len(self._array):
+                self._array = np.concatenate([self._array, np.empty_like(self._array)])
+            self._array[self.count:self.count + m] = block
+        else:
+            for row in block.tolist():  # row by row: the summary's sums stay those of add
+                self._running.add(row)
+        self.count += m
+        self.last_time = float(block[-1, 0])
+
     @property
     def summary(self) -> RunSummary:
         return self._running if self._array is None else RunSummary.of_rows(self.columns, self.results())
@@ -147,7 +162,20 @@ class CsvRecorder:
 
     def write(self, row) -> None:
         self._rows.add(row)
+        self._write_text(row)
+        self._flush_now_and_then()
+
+    def write_rows(self, block: np.ndarray) -> None:
+        """Each row of a ``(m, columns)`` float64 array, as :meth:`write` would."""
+        self._rows.add_rows(block)
+        for row in block.tolist():
+            self._write_text(row)
+        self._flush_now_and_then()
+
+    def _write_text(self, row) -> None:
         self._file.write("%.12g," % row[0] + ",".join([_text(v) for v in row[1:]]) + "\n")
+
+    def _flush_now_and_then(self) -> None:
         now = time.monotonic()
         if now - self._last_flush > self._flush_interval:
             self._file.flush()
@@ -187,6 +215,9 @@ class MemoryRecorder:
 
     def write(self, row) -> None:
         self._rows.add(row)
+
+    def write_rows(self, block: np.ndarray) -> None:
+        self._rows.add_rows(block)
 
     def finish(self):
         return None

@@ -87,6 +87,20 @@ def test_ekf_kernels_compiled_equal_python():
         np.testing.assert_allclose(post, post_py, rtol=1e-12, atol=1e-15)
 
 
+def test_linear_filter_kernels_compiled_equal_numpy():
+    # Phi x + Gamma beta and prior + L e, written into their output arrays, against numpy's own.
+    est = make_estimator({"mode": "linear"})
+    filt = est.filter_for(0.05)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        x, beta, e = rng.uniform(-1.0, 1.0, 5), float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-2.0, 2.0))
+        prior, corrected = np.full(5, np.nan), np.full(5, np.nan)
+        estimation.linear_prediction(filt.Phi, filt.Gamma, x, beta, prior)
+        np.testing.assert_allclose(prior, filt.Phi @ x + filt.Gamma * beta, rtol=1e-13, atol=1e-15)
+        estimation.corrected_estimate(prior, filt.L, e, corrected)
+        np.testing.assert_array_equal(corrected, prior + filt.L * e)
+
+
 @pytest.mark.slow
 def test_closed_loop_without_numba_matches(tmp_path):
     """The headline loop run with AUV_COSIM_JIT=0 (plain Python kernels) gives the compiled run's trajectory."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import time
 
 import numpy as np
 import pytest
@@ -161,6 +162,45 @@ def test_value_the_fmu_refuses_fails_at_initialisation_with_its_message(packed_s
     with pytest.raises(UserError, match="plant: initialisation failed: .*seabed kind 'moon' is not one of line"):
         run_ssp(str(packed_ssp), start_values={"plant.seabed_kind": "moon"}, output_file=str(tmp_path / "r.csv"))
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stepper", ["c", "python"])
+def test_run_records_the_rows_it_should_and_stops_at_a_refusal(packed_ssp, tmp_path, monkeypatch, stepper):
+    """FmuSystem.run: rows at multiples of ``every`` and at the last step, a full row block, a refused step."""
+    from orchestrator import master
+    from orchestrator.master import parameter_list, typed_values
+    from orchestrator.ssp_files import open_ssp, read_ssd
+
+    if stepper == "c" and master._c_stepper() is None:
+        pytest.skip("orchestrator._stepper not built")
+    monkeypatch.setenv(master.STEPPER_VARIABLE, stepper)
+    system = read_ssd(open_ssp(str(packed_ssp), str(tmp_path / "ssp")))
+    fmus = FmuSystem(system, str(tmp_path))
+    _name, params = parameter_list(system, {}, None, None)
+    fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
+    h = 0.05
+    try:
+        assert fmus.stepper == stepper
+        rows, trace = np.full((10, len(COLUMNS)), np.nan), np.zeros((5, 4))
+        assert fmus.run(0, 5, h, 100, 2, rows, trace) == (0, 5, 2)  # steps 2 and 4 recorded
+        assert rows[0, 0] == 2 * h and rows[1, 0] == 4 * h and np.isnan(rows[2:]).all()
+        assert np.all(np.diff(trace[:, 0]) > 0.0)
+        if stepper == "c":  # the C step times its doStep calls (the Python step leaves 0)
+            assert np.all(trace[:, 1:] > 0.0)
+            assert np.all(trace[:, 1:].sum(axis=1) < np.diff(np.append(trace[:, 0], time.perf_counter())))
+            assert np.all(trace[:, 2] > trace[:, 1])  # doStep takes longer than setReal
+        assert fmus.run(5, 6, h, 6, 4, rows) == (0, 6, 1)  # the last step is recorded whatever every is
+        assert tuple(rows[0].tolist()) == fmus.row(6 * h)
+        assert fmus.run(6, 20, h, 100, 1, rows[:3]) == (0, 9, 3)  # stops when the rows are full
+        assert rows[2, 0] == 9 * h
+        plant = next(s for s in fmus.slaves if s.name == "plant")
+        fmus.buffer[plant.in_src[0]] = float("nan")  # the controller's beta, as the plant will read it
+        assert fmus.run(9, 20, h, 100, 1, rows) == (2, 9, 0)  # refused at step 9, no row
+        assert fmus.refusal.status == 3 and fmus.failed is plant
+        assert "not a finite number" in str(fmus.failure(fmus.refusal, 9 * h))
+    finally:
+        fmus.free()
 
 
 def _read_csv(path):
