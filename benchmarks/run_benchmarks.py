@@ -485,7 +485,7 @@ class NullSlave(Fmi2Slave):
                                         variability=Fmi2Variability.continuous,
                                         getter=(lambda n=f"u{{i}}": self.values[n]), setter=None))
         for i in range({n_out}):
-            self.values[f"y{{i}}"] = float(i)
+            self.values[f"y{{i}}"] = float(i + 1)  # > 0: the master's health check passes
             self.register_variable(Real(f"y{{i}}", causality=Fmi2Causality.output,
                                         variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
                                         getter=(lambda n=f"y{{i}}": self.values[n])))
@@ -512,9 +512,10 @@ class NullSlave(Fmi2Slave):
 def bench_floor(cfg) -> dict:
     """pythonfmu's FMI floor under our master: null slaves with our slaves' numbers of inputs and outputs.
 
-    Our master's :meth:`FmuSystem.step` (the very code of the co-simulation)
-    runs over a plan of do-nothing pythonfmu FMUs, one per component, each
-    with the numbers of values our master sets and reads on that component.
+    Our master's :meth:`FmuSystem.run` (the very code of the co-simulation:
+    macro steps, health checks and rows, as ``run_ssp`` calls it) runs over a
+    plan of do-nothing pythonfmu FMUs, one per component, each with the
+    numbers of values our master sets and reads on that component.
     """
     import ctypes
     from types import SimpleNamespace
@@ -532,6 +533,7 @@ def bench_floor(cfg) -> dict:
         _name, params = parameter_list(system, {}, None, None)  # the sizes do not depend on the scenario
         ours.instantiate(typed_values(params, ours.parameter_types()), cfg.stop_time)
         sizes = [(s.name, len(s.in_vrs), len(s.out_vrs), list(s.in_src), s.out_lo, s.out_hi) for s in ours.slaves]
+        recorded = (ours.record_slots, ours._recorded, ours.altitude_slot, ours.u_slot)
         width = len(ours.buffer)
         ours.free()
         plan, keep, slaves = [], [], []
@@ -566,6 +568,7 @@ def bench_floor(cfg) -> dict:
         null = FmuSystem.__new__(FmuSystem)
         null.slaves = slaves
         null.fmi_seconds = (ctypes.c_double * 3)()
+        null.record_slots, null._recorded, null.altitude_slot, null.u_slot = recorded
         if stepper == "c":  # our master's own C step over these slaves (FmuSystem._prepare_c_step)
             null.stepper, null.buffer = "c", (ctypes.c_double * width)()
             null._prepare_c_step()
@@ -573,14 +576,19 @@ def bench_floor(cfg) -> dict:
             null.stepper, null.buffer, null._plan = "python", [0.0] * width, plan
         n = int(round(cfg.stop_time / cfg.step))
         best = math.inf
+        chunk = max(1, min(n // 200, 256))  # as orchestrator.master._cosimulate
+        rows = np.empty((chunk, 1 + len(null.record_slots)))
         for _ in range(cfg.repeat):
-            durations = []
-            clock = time.perf_counter
-            for k in range(n):
-                started = clock()
-                null.step(k * cfg.step, cfg.step)
-                durations.append(clock() - started)
-            best = min(best, float(np.median(durations)))
+            starts = []
+            for k in range(0, n, chunk):
+                trace = np.zeros((min(n, k + chunk) - k, 4))
+                trace[:, 0] = time.perf_counter()  # the Python step leaves the start times to us
+                code, _k, _rows = null.run(k, min(n, k + chunk), cfg.step, n, 1, rows, trace)
+                if code:
+                    raise RuntimeError(f"null slaves: run returned code {code}")
+                starts.extend(trace[:, 0].tolist())
+            starts.append(time.perf_counter())
+            best = min(best, float(np.median(np.diff(starts))))
         for slave in keep:
             slave.terminate()
             slave.freeInstance()
@@ -946,8 +954,8 @@ def main(argv=None) -> int:
     parser.add_argument("--memory-stop-time", type=float, default=3600.0)
     parser.add_argument("--sweep-runs", type=int, default=16)
     parser.add_argument("--sweep-monolithic", action="store_true", help="sweep part on the in-process run")
-    parser.add_argument("--sweep-repeat", type=int, default=2,
-                        help="serial / 2-worker sweeps, alternating; the best of each is kept (default 2)")
+    parser.add_argument("--sweep-repeat", type=int, default=3,
+                        help="serial / 2-worker sweeps, alternating; the best of each is kept (default 3)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
     parser.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--engine", default="cosim", help=argparse.SUPPRESS)
