@@ -718,42 +718,75 @@ def bench_memory(cfg) -> dict:
     return out
 
 
+#: A Dask cluster left running (as a notebook's LocalCluster or ``dask scheduler`` + ``dask worker`` would be):
+#: two single-threaded worker processes; prints the scheduler's address, closes when stdin closes.
+RUNNING_CLUSTER_SOURCE = """
+import logging, sys
+from distributed import LocalCluster
+cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                       silence_logs=logging.CRITICAL)
+print(cluster.scheduler_address, flush=True)
+sys.stdin.read()
+cluster.close()
+"""
+
+
 def bench_sweep(cfg) -> dict:
-    """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers."""
+    """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers.
+
+    Three ways, each a fresh ``auv-cosim sweep`` process, alternating: ``--serial``; ``--workers 2``
+    (the embedded LocalCluster, started by the command); ``--scheduler`` of a 2-worker cluster already
+    running, whose workers an untimed sweep has warmed up (what iterating on a design with a cluster
+    kept up costs).
+    """
+    import re
+
+    import pandas as pd
+
     out = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        # Serial and 2 workers alternate, best of cfg.sweep_repeat each: a shared machine's speed drifts
-        # over the tens of seconds this takes, and alternating keeps the drift out of the ratio.
-        for attempt, (label, extra) in enumerate(
-                [("serial", ["--serial"]), ("2 workers", ["--workers", "2"])] * cfg.sweep_repeat):
-            table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
-            cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario, "--monte-carlo",
-                   str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5", "--stop-time",
-                   repr(cfg.stop_time), "--step", repr(cfg.step), "--ssp", str(cfg.ssp), "--no-progress",
-                   "-o", table] + extra + (["--monolithic"] if cfg.sweep_monolithic else [])
-            started = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-            wall = time.perf_counter() - started
-            if proc.returncode != 0:
-                raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
-            import re
-
-            import pandas as pd
-
-            split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
-            frame = pd.read_parquet(table)
-            execute = float(split.group(2)) if split else math.nan
-            if label in out and not execute < out[label]["execute_s"]:
-                continue
-            out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
-                          "sum_run_wall_s": float(frame["wall_time_s"].sum()),
-                          "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
-                          "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
-                          "startup_s": float(split.group(1)) if split else math.nan,
-                          "execute_s": float(split.group(2)) if split else math.nan,
-                          "command": " ".join(cmd[1:])}
-    out["speedup"] = out["serial"]["wall_s"] / out["2 workers"]["wall_s"]
-    out["speedup_execute"] = out["serial"]["execute_s"] / out["2 workers"]["execute_s"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    cluster = subprocess.Popen([sys.executable, "-c", RUNNING_CLUSTER_SOURCE], stdin=subprocess.PIPE,
+                               stdout=subprocess.PIPE, text=True, cwd=REPO, env=env)
+    try:
+        address = cluster.stdout.readline().strip()
+        if not address:
+            raise RuntimeError("the running cluster for the sweep part did not start")
+        with tempfile.TemporaryDirectory() as tmp:
+            configurations = [("serial", ["--serial"]), ("2 workers", ["--workers", "2"]),
+                              ("running cluster", ["--scheduler", address])]
+            # Serial and the clusters alternate, best of cfg.sweep_repeat each: a shared machine's speed
+            # drifts over the tens of seconds this takes, and alternating keeps the drift out of the ratio.
+            # Attempt -1 warms the running cluster's workers and is not kept.
+            for attempt, (label, extra) in enumerate([configurations[2]] + configurations * cfg.sweep_repeat,
+                                                     start=-1):
+                table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
+                cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario,
+                       "--monte-carlo", str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5",
+                       "--stop-time", repr(cfg.stop_time), "--step", repr(cfg.step), "--ssp", str(cfg.ssp),
+                       "--no-progress", "-o", table] + extra + (["--monolithic"] if cfg.sweep_monolithic else [])
+                started = time.perf_counter()
+                proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+                wall = time.perf_counter() - started
+                if proc.returncode != 0:
+                    raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
+                if attempt < 0:
+                    continue
+                split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
+                frame = pd.read_parquet(table)
+                execute = float(split.group(2)) if split else math.nan
+                if label in out and not execute < out[label]["execute_s"]:
+                    continue
+                out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
+                              "sum_run_wall_s": float(frame["wall_time_s"].sum()),
+                              "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
+                              "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
+                              "startup_s": float(split.group(1)) if split else math.nan,
+                              "execute_s": execute, "command": " ".join(cmd[1:])}
+    finally:
+        cluster.communicate(input="", timeout=60)
+    for label, key in (("2 workers", ""), ("running cluster", "_running")):
+        out["speedup" + key] = out["serial"]["wall_s"] / out[label]["wall_s"]
+        out["speedup_execute" + key] = out["serial"]["execute_s"] / out[label]["execute_s"]
     out["engine"] = "monolithic" if cfg.sweep_monolithic else "cosim"
     return out
 
@@ -913,18 +946,23 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     if "sweep" in results:
         s = results["sweep"]
         p(f"sweep: {cfg.sweep_runs} runs of {cfg.scenario} (+-50% hydrodynamic coefficients), engine {s['engine']}, "
-          f"end-to-end CLI wall time (serial and 2 workers alternating, best of {cfg.sweep_repeat} each)")
-        for label in ("serial", "2 workers"):
+          f"end-to-end CLI wall time (alternating, best of {cfg.sweep_repeat} each)")
+        startup = {"serial": "imports, FMUs loaded", "2 workers": "the same, then the cluster forked",
+                   "running cluster": "connect; its workers are warm"}
+        for label in ("serial", "2 workers", "running cluster"):
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
             rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
-            p(f"  {label:<10} {r['wall_s']:6.1f} s wall = interpreter, CLI and shutdown {rest:.1f} s + start-up "
-              f"{r['startup_s']:.1f} s ({'imports, FMUs loaded' if label == 'serial' else 'the same, then the cluster'}) + "
-              f"runs {r['execute_s']:.1f} s")
-            p(f"  {'':<10} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
+            p(f"  {label:<15} {r['wall_s']:5.1f} s wall = interpreter, CLI and shutdown {rest:.1f} s + start-up "
+              f"{r['startup_s']:.1f} s ({startup[label]}) + runs {r['execute_s']:.1f} s")
+            p(f"  {'':<15} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
-        for label, value in (("end to end", s["speedup"]), ("runs only (after start-up)", s["speedup_execute"])):
-            p(f"  speed-up 2 workers vs serial, {label + ':':<28}{value:5.2f}x (target >= 1.7x: "
+        for label, value in (("2 workers (embedded LocalCluster), end to end", s["speedup"]),
+                             ("2 workers (embedded LocalCluster), runs only", s["speedup_execute"]),
+                             ("2 workers of a running cluster (--scheduler), end to end", s["speedup_running"]),
+                             ("2 workers of a running cluster (--scheduler), runs only",
+                              s["speedup_execute_running"])):
+            p(f"  speed-up vs serial, {label + ':':<58}{value:5.2f}x (target >= 1.7x: "
               f"{'met' if value >= 1.7 else 'NOT met'})")
         serial = s["serial"]
         fixed = serial["wall_s"] - serial["execute_s"]

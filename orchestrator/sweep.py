@@ -396,20 +396,26 @@ class ResultTable:
         self.flush_interval_s = flush_interval_s
         self._last_flush = -math.inf
         self._dirty = False
-        self.rows: list[dict] = []
+        self._by_id: dict[str, dict] = {}  # run_id -> row, in the order written
         if self.path.exists():
             import pyarrow.parquet as pq
 
             try:
-                self.rows = pq.read_table(self.path).to_pylist()
+                self._by_id = {r["run_id"]: r for r in pq.read_table(self.path).to_pylist()}
             except Exception as exc:  # noqa: BLE001
                 raise SweepError(f"cannot read results table {self.path}: {exc}") from None
 
+    @property
+    def rows(self) -> list[dict]:
+        """The table's rows, one per run id, a run added again last."""
+        return list(self._by_id.values())
+
     def done_ids(self, retry_failed: bool = False) -> set:
-        return {r["run_id"] for r in self.rows if not (retry_failed and r.get("status") != "ok")}
+        return {i for i, r in self._by_id.items() if not (retry_failed and r.get("status") != "ok")}
 
     def add(self, row: dict) -> None:
-        self.rows = [r for r in self.rows if r["run_id"] != row["run_id"]] + [row]
+        self._by_id.pop(row["run_id"], None)  # a retried run replaces its row and moves to the end
+        self._by_id[row["run_id"]] = row
         self._dirty = True
         if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
@@ -518,13 +524,27 @@ def _run_on_dask(todo, record, workers, scheduler, timing, start_method):
     start_method = start_method or worker_start_method()
     if start_method == "fork":
         warm_up(todo[0])  # here, once: the forked workers inherit the imports, the FMUs and the kernels
-    # On while the cluster lives: a nanny reads the setting again when it restarts a worker.
-    with dask.config.set({"distributed.worker.multiprocessing-method": start_method}):
+    # On while the cluster lives: a nanny reads the settings again when it restarts a worker.
+    with dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
         # failing run is reported through its row, not the log.
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.CRITICAL)
         _submit_and_collect(Client(cluster), cluster, todo, record, timing)
+
+
+#: Dask settings of the embedded LocalCluster: its housekeeping, down to what a sweep of CPU-bound runs
+#: needs.  The workers' statistical profiler samples the running task every 10 ms (it takes the GIL from the
+#: run) for a dashboard this cluster does not start, and so does the system monitor; the event-loop tick
+#: only warns of a blocked loop; a run needs a few MB, so the nannies' memory check can be slower.  Measured
+#: with 2 workers on 2 cores (16 runs of fig07): the runs 8 % faster, 1.46-1.58 s against 1.60-1.71 s
+#: (docs/benchmarks.md).  A cluster given by ``--scheduler`` keeps its own settings.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 def worker_start_method() -> str:

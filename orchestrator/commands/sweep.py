@@ -96,7 +96,8 @@ def run(args) -> int:
                          f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s (start-up "
                          f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s, shutdown "
                          f"{counts['shutdown_s']:.1f} s) -> {args.output}\n")
-        failed = [r for r in table.rows if r.get("status") != "ok" and r["run_id"] in {s.run_id for s in specs}]
+        wanted = {s.run_id for s in specs}
+        failed = [r for r in table.rows if r.get("status") != "ok" and r["run_id"] in wanted]
         for row in failed[:5]:
             sys.stdout.write(f"  failed {row['run_id']} {row.get('parameters', '')}: {row.get('error', '')}\n")
         if args.plot:
