@@ -734,56 +734,61 @@ cluster.close()
 def bench_sweep(cfg) -> dict:
     """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers.
 
-    Three ways, each a fresh ``auv-cosim sweep`` process, alternating: ``--serial``; ``--workers 2``
-    (the embedded LocalCluster, started by the command); ``--scheduler`` of a 2-worker cluster already
-    running, whose workers an untimed sweep has warmed up (what iterating on a design with a cluster
-    kept up costs).
+    Each sweep is a fresh ``auv-cosim sweep`` process.  First ``--serial`` and ``--workers 2`` (the
+    embedded LocalCluster, started by the command) alternate, best of ``cfg.sweep_repeat`` each, with
+    nothing else running.  Then a 2-worker cluster is started and left running (what iterating on a
+    design with a cluster kept up costs), an untimed sweep warms its workers, and ``--serial`` and
+    ``--scheduler`` of it alternate the same way; "serial" is the best serial sweep of both phases.
     """
     import re
 
     import pandas as pd
 
     out = {}
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    cluster = subprocess.Popen([sys.executable, "-c", RUNNING_CLUSTER_SOURCE], stdin=subprocess.PIPE,
-                               stdout=subprocess.PIPE, text=True, cwd=REPO, env=env)
-    try:
-        address = cluster.stdout.readline().strip()
-        if not address:
-            raise RuntimeError("the running cluster for the sweep part did not start")
-        with tempfile.TemporaryDirectory() as tmp:
-            configurations = [("serial", ["--serial"]), ("2 workers", ["--workers", "2"]),
-                              ("running cluster", ["--scheduler", address])]
-            # Serial and the clusters alternate, best of cfg.sweep_repeat each: a shared machine's speed
-            # drifts over the tens of seconds this takes, and alternating keeps the drift out of the ratio.
-            # Attempt -1 warms the running cluster's workers and is not kept.
-            for attempt, (label, extra) in enumerate([configurations[2]] + configurations * cfg.sweep_repeat,
-                                                     start=-1):
-                table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
-                cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario,
-                       "--monte-carlo", str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5",
-                       "--stop-time", repr(cfg.stop_time), "--step", repr(cfg.step), "--ssp", str(cfg.ssp),
-                       "--no-progress", "-o", table] + extra + (["--monolithic"] if cfg.sweep_monolithic else [])
-                started = time.perf_counter()
-                proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-                wall = time.perf_counter() - started
-                if proc.returncode != 0:
-                    raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
-                if attempt < 0:
-                    continue
-                split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
-                frame = pd.read_parquet(table)
-                execute = float(split.group(2)) if split else math.nan
-                if label in out and not execute < out[label]["execute_s"]:
-                    continue
-                out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
-                              "sum_run_wall_s": float(frame["wall_time_s"].sum()),
-                              "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
-                              "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
-                              "startup_s": float(split.group(1)) if split else math.nan,
-                              "execute_s": execute, "command": " ".join(cmd[1:])}
-    finally:
-        cluster.communicate(input="", timeout=60)
+
+    def sweep(tmp, label, extra, attempt):
+        table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
+        cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "--scenario", cfg.scenario, "--monte-carlo",
+               str(cfg.sweep_runs), "--seed", "1", "--hydro-uncertainty", "0.5", "--stop-time", repr(cfg.stop_time),
+               "--step", repr(cfg.step), "--ssp", str(cfg.ssp), "--no-progress", "-o", table] + extra + (
+               ["--monolithic"] if cfg.sweep_monolithic else [])
+        started = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+        wall = time.perf_counter() - started
+        if proc.returncode != 0:
+            raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
+        if attempt < 0:
+            return
+        split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
+        frame = pd.read_parquet(table)
+        execute = float(split.group(2)) if split else math.nan
+        if label in out and not execute < out[label]["execute_s"]:
+            return
+        out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
+                      "sum_run_wall_s": float(frame["wall_time_s"].sum()),
+                      "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
+                      "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
+                      "startup_s": float(split.group(1)) if split else math.nan,
+                      "execute_s": execute, "command": " ".join(cmd[1:])}
+
+    with tempfile.TemporaryDirectory() as tmp:
+        # Alternating, best of each: a shared machine's speed drifts over the tens of seconds this takes.
+        for attempt in range(cfg.sweep_repeat):
+            sweep(tmp, "serial", ["--serial"], attempt)
+            sweep(tmp, "2 workers", ["--workers", "2"], attempt)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        cluster = subprocess.Popen([sys.executable, "-c", RUNNING_CLUSTER_SOURCE], stdin=subprocess.PIPE,
+                                   stdout=subprocess.PIPE, text=True, cwd=REPO, env=env)
+        try:
+            address = cluster.stdout.readline().strip()
+            if not address:
+                raise RuntimeError("the running cluster for the sweep part did not start")
+            sweep(tmp, "running cluster", ["--scheduler", address], -1)  # warms its workers, not kept
+            for attempt in range(cfg.sweep_repeat):
+                sweep(tmp, "serial", ["--serial"], cfg.sweep_repeat + attempt)
+                sweep(tmp, "running cluster", ["--scheduler", address], attempt)
+        finally:
+            cluster.communicate(input="", timeout=60)
     for label, key in (("2 workers", ""), ("running cluster", "_running")):
         out["speedup" + key] = out["serial"]["wall_s"] / out[label]["wall_s"]
         out["speedup_execute" + key] = out["serial"]["execute_s"] / out[label]["execute_s"]
@@ -966,8 +971,9 @@ def print_report(cfg, results: dict, errors: dict) -> None:
               f"{'met' if value >= 1.7 else 'NOT met'})")
         serial = s["serial"]
         fixed = serial["wall_s"] - serial["execute_s"]
-        p(f"  bound: with the serial process's fixed {fixed:.1f} s and the runs exactly halved on a cluster that "
-          f"starts in no time, end to end would be {serial['wall_s'] / (fixed + serial['execute_s'] / 2):.2f}x")
+        p(f"  bound of a command that starts its own workers: with the serial command's fixed {fixed:.1f} s (which "
+          f"each worker needs too) and the runs exactly halved by a cluster that starts in no time, end to end "
+          f"would be {serial['wall_s'] / (fixed + serial['execute_s'] / 2):.2f}x")
         balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
         p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free"
           f" cores, before cluster start-up; not a wall-time measurement)")
