@@ -208,6 +208,24 @@ def estimator_jacobian(c: tuple, wing: tuple, w: float, th: float) -> np.ndarray
 
 
 @jit
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` by loops (any layouts, e.g. a transposed view).
+
+    For the 5 x 5 matrices of the EKF, the BLAS call that numba's ``@`` makes
+    costs more than the 125 products.
+    """
+    n, inner, m = a.shape[0], a.shape[1], b.shape[1]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for k in range(inner):
+                acc += a[i, k] * b[k, j]
+            out[i, j] = acc
+    return out
+
+
+@jit
 def ekf_covariance_prior(c: tuple, wing: tuple, w: float, th: float, p: np.ndarray, q_d: np.ndarray,
                          h: float) -> np.ndarray:
     """EKF time update of the covariance (Eq. 28): P_prior = Phi P Phi^T + Q_d.
@@ -217,8 +235,24 @@ def ekf_covariance_prior(c: tuple, wing: tuple, w: float, th: float, p: np.ndarr
     """
     fh = estimator_jacobian(c, wing, w, th) * h
     eye = np.eye(5)
-    phi = eye + fh @ (eye + fh @ (0.5 * eye + fh / 6.0))
-    return phi @ p @ phi.T + q_d
+    phi = eye + _matmul(fh, eye + _matmul(fh, 0.5 * eye + fh / 6.0))
+    return _matmul(_matmul(phi, p), phi.T) + q_d
+
+
+@jit
+def ekf_time_update(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float, p: np.ndarray, q_d: np.ndarray,
+                    h: float, substeps: int, x_prior: np.ndarray) -> np.ndarray:
+    """Full-EKF time update over ``h`` with ``beta`` held (Eqs. 26-28); returns P_prior, writes x_prior.
+
+    x_prior: RK4 of Eqs. (26)-(27) from ``x`` in ``substeps`` steps
+    (:func:`_propagate_estimate`); P_prior: :func:`ekf_covariance_prior` with
+    F at ``x``.  One compiled call for the wing terms, both updates and their
+    results (each call from Python costs about 1 us).
+    """
+    wing = _wing_input_terms(wing_constants, beta)
+    x0, x1, x2, x3, x4 = _propagate_estimate(c, (x[0], x[1], x[2], x[3], x[4]), wing, h, substeps)
+    x_prior[0], x_prior[1], x_prior[2], x_prior[3], x_prior[4] = x0, x1, x2, x3, x4
+    return ekf_covariance_prior(c, wing, x[0], x[2], p, q_d, h)
 
 
 @jit
@@ -231,7 +265,7 @@ def joseph_update(p_prior: np.ndarray, s: float, r_d: float) -> tuple:
     gain = p_prior[:, 3] / s
     ikc = np.eye(5)
     ikc[:, 3] -= gain
-    p_post = ikc @ p_prior @ ikc.T + np.outer(gain, gain) * r_d
+    p_post = _matmul(_matmul(ikc, p_prior), ikc.T) + np.outer(gain, gain) * r_d
     return gain, 0.5 * (p_post + p_post.T)
 
 
@@ -338,14 +372,14 @@ class StateEstimator:
         if not (math.isfinite(beta) and (math.isfinite(y) or not valid)):
             raise ValueError(f"estimator input not finite: beta={beta!r}, altitude_deviation={y!r}")
         filt = self.filter_for(h)
+        prior = self._prior  # scratch: x_hat itself is a new array each step
         if self.mode == "linear":
-            prior = self._prior  # scratch: x_hat itself is a new array each step
             linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta), prior)
-        else:
+        elif self.mode == "paper_ekf":
             prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
         # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.
         if self.mode == "full_ekf":
-            p_prior = self._full_ekf_prior(filt, beta, h)
+            p_prior = self._full_ekf_prior(filt, beta, h, prior)
             s = float(p_prior[3, 3]) + filt.R_d
         elif self._p_missed is None:
             p_prior, s = None, filt.S
@@ -385,14 +419,13 @@ class StateEstimator:
             self.x_hat = prior.copy() if prior is self._prior else prior
         return self.x_hat
 
-    def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float) -> np.ndarray:
-        """P_prior of :func:`ekf_covariance_prior` with F the Jacobian at x_hat."""
+    def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float, x_prior: np.ndarray) -> np.ndarray:
+        """P_prior of :func:`ekf_time_update` (F the Jacobian at x_hat); its x_prior into ``x_prior``."""
         if self.P is None:
             self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
         model = self.nonlinear
-        wing = _wing_input_terms(model.vehicle._wing_constants, float(beta))
-        return ekf_covariance_prior(model.constants, wing, float(self.x_hat[0]), float(self.x_hat[2]), self.P,
-                                    filt.Q_d, float(h))
+        return ekf_time_update(model.constants, model.vehicle._wing_constants, self.x_hat, float(beta), self.P,
+                               filt.Q_d, float(h), self.SUBSTEPS, x_prior)
 
     def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
         """Gain and Joseph-form posterior of :func:`joseph_update`; keeps the posterior in ``P``."""

@@ -87,6 +87,31 @@ def test_ekf_kernels_compiled_equal_python():
         np.testing.assert_allclose(post, post_py, rtol=1e-12, atol=1e-15)
 
 
+def test_ekf_time_update_is_the_propagation_and_the_covariance_prior():
+    # One compiled call for Eqs. 26-28: the RK4 of the estimator model and Phi P Phi^T + Q_d, against the
+    # separate kernels and numpy's matrix products.
+    est = make_estimator({"mode": "full_ekf"})
+    model = est.nonlinear
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(5, 5))
+    p = a @ a.T + np.eye(5)
+    q_d = np.diag(rng.uniform(1e-6, 1e-3, 5))
+    for _ in range(20):
+        x, beta = rng.uniform(-0.3, 0.3, 5), float(rng.uniform(-0.5, 0.5))
+        x_prior = np.full(5, np.nan)
+        p_prior = estimation.ekf_time_update(model.constants, model.vehicle._wing_constants, x, beta, p, q_d, 0.05, 2,
+                                             x_prior)
+        np.testing.assert_array_equal(x_prior, model.propagate(x, beta, 0.05, 2))
+        fh = model.jacobian(x, beta) * 0.05
+        phi = np.eye(5) + fh @ (np.eye(5) + fh @ (0.5 * np.eye(5) + fh / 6.0))
+        np.testing.assert_allclose(p_prior, phi @ p @ phi.T + q_d, rtol=1e-12, atol=1e-15)
+        x_py = np.full(5, np.nan)
+        p_py = python_version(estimation.ekf_time_update)(model.constants, model.vehicle._wing_constants, x, beta, p,
+                                                            q_d, 0.05, 2, x_py)
+        np.testing.assert_allclose(p_prior, p_py, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(x_prior, x_py, rtol=1e-13, atol=1e-15)
+
+
 def test_linear_filter_kernels_compiled_equal_numpy():
     # Phi x + Gamma beta and prior + L e, written into their output arrays, against numpy's own.
     est = make_estimator({"mode": "linear"})
