@@ -240,19 +240,29 @@ def ekf_covariance_prior(c: tuple, wing: tuple, w: float, th: float, p: np.ndarr
 
 
 @jit
-def ekf_time_update(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float, p: np.ndarray, q_d: np.ndarray,
-                    h: float, substeps: int, x_prior: np.ndarray) -> np.ndarray:
-    """Full-EKF time update over ``h`` with ``beta`` held (Eqs. 26-28); returns P_prior, writes x_prior.
+def nonlinear_prediction(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float, h: float, substeps: int,
+                         x_prior: np.ndarray) -> None:
+    """EKF state prediction into ``x_prior``: RK4 of Eqs. (26)-(27) from ``x`` over ``h``, ``beta`` held.
 
-    x_prior: RK4 of Eqs. (26)-(27) from ``x`` in ``substeps`` steps
-    (:func:`_propagate_estimate`); P_prior: :func:`ekf_covariance_prior` with
-    F at ``x``.  One compiled call for the wing terms, both updates and their
-    results (each call from Python costs about 1 us).
+    :func:`_propagate_estimate` in ``substeps`` steps, with the wing terms of
+    ``beta`` (``VehicleParams._wing_constants``) computed here: one compiled
+    call from Python (each costs about 1 us).
     """
     wing = _wing_input_terms(wing_constants, beta)
     x0, x1, x2, x3, x4 = _propagate_estimate(c, (x[0], x[1], x[2], x[3], x[4]), wing, h, substeps)
     x_prior[0], x_prior[1], x_prior[2], x_prior[3], x_prior[4] = x0, x1, x2, x3, x4
-    return ekf_covariance_prior(c, wing, x[0], x[2], p, q_d, h)
+
+
+@jit
+def ekf_time_update(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float, p: np.ndarray, q_d: np.ndarray,
+                    h: float, substeps: int, x_prior: np.ndarray) -> np.ndarray:
+    """Full-EKF time update over ``h`` with ``beta`` held (Eqs. 26-28); returns P_prior, writes x_prior.
+
+    x_prior: :func:`nonlinear_prediction`; P_prior: :func:`ekf_covariance_prior`
+    with F at ``x``.  One compiled call for both.
+    """
+    nonlinear_prediction(c, wing_constants, x, beta, h, substeps, x_prior)
+    return ekf_covariance_prior(c, _wing_input_terms(wing_constants, beta), x[0], x[2], p, q_d, h)
 
 
 @jit
@@ -292,11 +302,13 @@ class NonlinearEstimatorModel:
         return np.array(estimator_rates(self.constants, w, q, th, xf,
                                         _wing_input_terms(self.vehicle._wing_constants, float(beta))))
 
-    def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int) -> np.ndarray:
-        """RK4 of :func:`estimator_rates` over ``h`` in ``substeps`` equal steps, beta held."""
-        x0, x1, x2, x3, x4 = x.tolist()
-        wing = _wing_input_terms(self.vehicle._wing_constants, float(beta))
-        return np.array(_propagate_estimate(self.constants, (x0, x1, x2, x3, x4), wing, float(h), int(substeps)))
+    def propagate(self, x: np.ndarray, beta: float, h: float, substeps: int, out: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """RK4 of :func:`estimator_rates` over ``h`` in ``substeps`` equal steps, beta held (into ``out``)."""
+        out = np.empty(5) if out is None else out
+        nonlinear_prediction(self.constants, self.vehicle._wing_constants, np.asarray(x, dtype=float), float(beta),
+                             float(h), int(substeps), out)
+        return out
 
     def jacobian(self, x: np.ndarray, beta: float) -> np.ndarray:
         """df/dx at x (:func:`estimator_jacobian`)."""
@@ -376,7 +388,7 @@ class StateEstimator:
         if self.mode == "linear":
             linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta), prior)
         elif self.mode == "paper_ekf":
-            prior = self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS)
+            self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS, prior)
         # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.
         if self.mode == "full_ekf":
             p_prior = self._full_ekf_prior(filt, beta, h, prior)

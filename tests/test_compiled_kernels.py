@@ -101,7 +101,9 @@ def test_ekf_time_update_is_the_propagation_and_the_covariance_prior():
         x_prior = np.full(5, np.nan)
         p_prior = estimation.ekf_time_update(model.constants, model.vehicle._wing_constants, x, beta, p, q_d, 0.05, 2,
                                              x_prior)
-        np.testing.assert_array_equal(x_prior, model.propagate(x, beta, 0.05, 2))
+        wing = vehicle._wing_input_terms(model.vehicle._wing_constants, beta)
+        np.testing.assert_array_equal(x_prior, estimation._propagate_estimate(model.constants, tuple(x.tolist()), wing,
+                                                                              0.05, 2))
         fh = model.jacobian(x, beta) * 0.05
         phi = np.eye(5) + fh @ (np.eye(5) + fh @ (0.5 * np.eye(5) + fh / 6.0))
         np.testing.assert_allclose(p_prior, phi @ p @ phi.T + q_d, rtol=1e-12, atol=1e-15)
