@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import atexit
 import functools
+import gc
 import hashlib
 import itertools
 import json
@@ -474,6 +475,7 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
             pass
         elif serial:
             warm_up(todo[0])
+            freeze_long_lived_objects()
             timing["execute_started"] = time.perf_counter()
             for spec in todo:
                 record(run_one(spec))
@@ -511,6 +513,21 @@ def warm_up(spec: RunSpec) -> None:
             pass
 
 
+def freeze_long_lived_objects() -> None:
+    """Collect once, then take every object alive now out of the cyclic garbage collector (``gc.freeze``).
+
+    Called in the sweep's own process after :func:`warm_up`: the imports and
+    the loaded FMUs are about 200,000 tracked objects, which every full
+    collection traverses (0.1 s each, about one per 16 runs of fig07), and in a
+    forked worker that traversal writes to each page inherited from this
+    process (copy-on-write).  Python's documentation recommends ``gc.freeze``
+    before ``fork`` for that reason.  The runs' own objects are collected as
+    before; remote workers (``--scheduler``) are left alone.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def _run_on_dask(todo, record, workers, scheduler, timing, start_method):
     import logging
 
@@ -524,6 +541,7 @@ def _run_on_dask(todo, record, workers, scheduler, timing, start_method):
     start_method = start_method or worker_start_method()
     if start_method == "fork":
         warm_up(todo[0])  # here, once: the forked workers inherit the imports, the FMUs and the kernels
+        freeze_long_lived_objects()
     # On while the cluster lives: a nanny reads the settings again when it restarts a worker.
     with dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
