@@ -348,11 +348,15 @@ class ExtractedFmus:
     directories live in one temporary directory removed at interpreter exit.
     """
 
-    def __init__(self, root: str | None = None):
+    def __init__(self, root: str | None = None, keep_loaded: bool = False):
         #: folder of the unzipped FMUs: ``root`` (the caller removes it), else a temporary one made on first
         #: use and removed at interpreter exit
         self._root = root
         self._entries: dict = {}
+        #: ``keep_loaded``: a run's freed FMU instances go back to :meth:`slave`'s pool, their shared
+        #: library kept loaded, for the next run (see :meth:`slave`)
+        self.keep_loaded = keep_loaded
+        self._loaded: dict = {}
 
     def get(self, path: str) -> tuple:
         """(model description, unzip directory) of the FMU at ``path``."""
@@ -373,6 +377,37 @@ class ExtractedFmus:
             self._entries[key] = entry
         return entry
 
+    def slave(self, description, unzipdir: str, instance_name: str):
+        """An fmpy ``FMU2Slave`` of an unzipped FMU, not instantiated: a pooled one, else a new one.
+
+        fmpy's ``FMU2Slave`` loads the shared library and builds the ctypes
+        prototype of each FMI function from its signature (13 ms for the three
+        FMUs, a tenth of a 100 s sweep run); FMI lets one loaded library
+        instantiate again after ``fmi2FreeInstance``, so with ``keep_loaded``
+        the runs of a process share them (:meth:`release`).
+        """
+        from fmpy.fmi2 import FMU2Slave
+
+        pooled = self._loaded.get((unzipdir, instance_name))
+        if pooled:
+            return pooled.pop()
+        return FMU2Slave(guid=description.guid, unzipDirectory=unzipdir,
+                         modelIdentifier=description.coSimulation.modelIdentifier, instanceName=instance_name)
+
+    def release(self, fmu, reusable: bool) -> None:
+        """Free ``fmu``'s instance; keep its library loaded for :meth:`slave` when pooling and ``reusable``.
+
+        Not reusable: after fmi2Fatal (FMI: the FMU may no longer be used) nothing more is called; a
+        fresh :meth:`slave` reloads the library.
+        """
+        if not reusable:
+            return
+        if self.keep_loaded:
+            fmu.fmi2FreeInstance(fmu.component)
+            self._loaded.setdefault((fmu.unzipDirectory, fmu.instanceName), []).append(fmu)
+        else:
+            fmu.freeInstance()  # and the library
+
 
 class FmuSystem:
     """The FMUs of an SSD, instantiated, parametrised and initialised, ready to be stepped."""
@@ -381,6 +416,7 @@ class FmuSystem:
         """``extracted``: FMUs unzipped by earlier runs; without it they are unzipped into ``workdir``."""
         if extracted is None:
             extracted = ExtractedFmus(workdir)
+        self.extracted = extracted
         self.system = system
         self.model_descriptions = {}
         self.unzipdirs = {}
@@ -402,7 +438,7 @@ class FmuSystem:
 
     def instantiate(self, values: dict, stop_time: float) -> None:
         """Instantiate every FMU, apply ``values`` ({component: {name: value}}) and initialise it."""
-        from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+        from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
         from fmpy.logging import addLoggerProxy
 
@@ -436,8 +472,7 @@ class FmuSystem:
             callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             addLoggerProxy(byref(callbacks))
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdirs[c.name],
-                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=c.name)
+            fmu = self.extracted.slave(md, self.unzipdirs[c.name], c.name)
             inputs = [k for k in system.connections if k.end_element == c.name]
             slave = _Slave(c.name, fmu, log, callbacks,
                            in_vrs=[variables[k.end_connector].valueReference for k in inputs],
@@ -517,7 +552,7 @@ class FmuSystem:
         if code >= 16:
             slave, status = divmod(code - 16, 8)
             slave, call = divmod(slave, 3)
-            self.refusal = self._refusal(slave, STEP_FUNCTIONS[call], status)
+            self._refusal(slave, STEP_FUNCTIONS[call], status)
             code = 2
         return code, k, n_rows
 
@@ -625,7 +660,8 @@ class FmuSystem:
         from fmpy.fmi1 import FMICallException
 
         self.failed = self.slaves[k]
-        return FMICallException(function=function, status=status)
+        self.refusal = FMICallException(function=function, status=status)
+        return self.refusal
 
     failed = None
 
@@ -641,13 +677,17 @@ class FmuSystem:
         return (t,) + self._recorded(self.buffer)
 
     def free(self) -> None:
+        from fmpy.fmi2 import fmi2Fatal
+
         for s in self.slaves:
+            fatal = self.failed is s and getattr(self.refusal, "status", None) == fmi2Fatal
             try:
-                s.fmu.terminate()
+                if not fatal:
+                    s.fmu.terminate()
             except Exception:
                 pass
             try:
-                s.fmu.freeInstance()
+                self.extracted.release(s.fmu, reusable=not fatal)
             except Exception:
                 pass
         self.slaves = []

@@ -322,10 +322,10 @@ _EXTRACTED_SSP: dict = {}
 
 @functools.cache
 def _extracted_fmus():
-    """Per worker process: the one ExtractedFmus its runs share."""
+    """Per worker process: the one ExtractedFmus its runs share (unzipped once, libraries kept loaded)."""
     from .master import ExtractedFmus
 
-    return ExtractedFmus()
+    return ExtractedFmus(keep_loaded=True)
 
 
 def _ssp_directory(ssp_path: str) -> str:

@@ -83,15 +83,23 @@ def test_sweep_runs_reuse_the_unzipped_fmus_with_the_same_results(packed_ssp, tm
     from orchestrator.ssp_files import open_ssp
 
     directory = open_ssp(str(packed_ssp), str(tmp_path / "ssp"))
-    extracted = ExtractedFmus()
+    extracted = ExtractedFmus(keep_loaded=True)
     first = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False, extracted=extracted)
     folders = sorted(Path(entry[1]) for entry in extracted._entries.values())
+    pooled = {key: list(fmus) for key, fmus in extracted._loaded.items()}
+    assert sorted(name for _dir, name in pooled) == ["controller", "estimator", "plant"]
     second = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False, extracted=extracted)
     assert sorted(Path(entry[1]) for entry in extracted._entries.values()) == folders and len(folders) == 3
+    assert extracted._loaded == pooled  # the second run instantiated the same loaded FMU2Slave objects again
     fresh = run_ssp(directory, scenario="fig07", stop_time=2.0, progress=False)
+    other = run_ssp(directory, scenario="fig03", stop_time=2.0, progress=False, extracted=extracted)
     for name in ("altitude", "beta", "w_hat"):
         np.testing.assert_array_equal(first[name], second[name])
         np.testing.assert_array_equal(first[name], fresh[name])
+    # a reused instance starts from its new parameters, nothing of the last run carried over
+    np.testing.assert_array_equal(other["w_hat"], run_ssp(directory, scenario="fig03", stop_time=2.0,
+                                                          progress=False)["w_hat"])
+    assert not np.array_equal(other["w_hat"], first["w_hat"])
     # a rebuilt FMU (new mtime and size) is unzipped again
     fmu = next(Path(directory).rglob("plant.fmu"))
     shutil.copyfile(fmu, tmp_path / "plant.fmu")
