@@ -719,15 +719,20 @@ def bench_memory(cfg) -> dict:
 
 
 #: A Dask cluster left running (as a notebook's LocalCluster or ``dask scheduler`` + ``dask worker`` would be):
-#: two single-threaded worker processes; prints the scheduler's address, closes when stdin closes.
+#: two single-threaded worker processes with the housekeeping settings docs/benchmarks.md recommends
+#: (``orchestrator.sweep.QUIET_CLUSTER``, what the embedded cluster uses); prints the scheduler's address,
+#: closes when stdin closes.
 RUNNING_CLUSTER_SOURCE = """
 import logging, sys
+import dask
 from distributed import LocalCluster
-cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                       silence_logs=logging.CRITICAL)
-print(cluster.scheduler_address, flush=True)
-sys.stdin.read()
-cluster.close()
+from orchestrator.sweep import QUIET_CLUSTER
+with dask.config.set(QUIET_CLUSTER):
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.CRITICAL)
+    print(cluster.scheduler_address, flush=True)
+    sys.stdin.read()
+    cluster.close()
 """
 
 
