@@ -542,8 +542,8 @@ class FmuSystem:
         ``(k_stop - k_first, 4)`` array receiving each step's start
         (``time.perf_counter``) and its seconds inside ``fmi2SetReal``,
         ``fmi2DoStep`` and ``fmi2GetReal`` (the benchmark's per-step figures;
-        0 with the Python step, which does not time its calls).  The C step does all of it in one call;
-        :meth:`_run_python` is the same in Python.
+        0 with the Python step, which does not time its calls).  The C step
+        does all of it in one call; :meth:`_run_python` is the same in Python.
         """
         if self.stepper != "c":
             return self._run_python(k_first, k_stop, h, n_steps, every, rows, trace)
@@ -567,8 +567,7 @@ class FmuSystem:
                 started, before = clock(), seconds[:]
             try:
                 finite = self._step_python(k * h, h)
-            except FMICallException as exc:
-                self.refusal = exc
+            except FMICallException:  # raised with self.refusal and self.failed set (_refusal)
                 return 2, k, n_rows
             if trace is not None:
                 trace[k - k_first] = (started, *(after - was for after, was in zip(seconds[:], before)))
