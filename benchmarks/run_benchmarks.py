@@ -718,32 +718,15 @@ def bench_memory(cfg) -> dict:
     return out
 
 
-#: A Dask cluster left running (as a notebook's LocalCluster or ``dask scheduler`` + ``dask worker`` would be):
-#: two single-threaded worker processes with the housekeeping settings docs/benchmarks.md recommends
-#: (``orchestrator.sweep.QUIET_CLUSTER``, what the embedded cluster uses); prints the scheduler's address,
-#: closes when stdin closes.
-RUNNING_CLUSTER_SOURCE = """
-import logging, sys
-import dask
-from distributed import LocalCluster
-from orchestrator.sweep import QUIET_CLUSTER
-with dask.config.set(QUIET_CLUSTER):
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.CRITICAL)
-    print(cluster.scheduler_address, flush=True)
-    sys.stdin.read()
-    cluster.close()
-"""
-
-
 def bench_sweep(cfg) -> dict:
     """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers.
 
     Each sweep is a fresh ``auv-cosim sweep`` process.  First ``--serial`` and ``--workers 2`` (the
     embedded LocalCluster, started by the command) alternate, best of ``cfg.sweep_repeat`` each, with
-    nothing else running.  Then a 2-worker cluster is started and left running (what iterating on a
-    design with a cluster kept up costs), an untimed sweep warms its workers, and ``--serial`` and
-    ``--scheduler`` of it alternate the same way; "serial" is the best serial sweep of both phases.
+    nothing else running.  Then ``auv-cosim cluster --workers 2`` is started and left running (what
+    iterating on a design with a cluster kept up costs; it warms its workers up with the SSP), and
+    ``--serial`` and ``--scheduler`` of it alternate the same way; "serial" is the best serial sweep of
+    both phases.
     """
     import re
 
@@ -781,19 +764,19 @@ def bench_sweep(cfg) -> dict:
         for attempt in range(cfg.sweep_repeat):
             sweep(tmp, "serial", ["--serial"], attempt)
             sweep(tmp, "2 workers", ["--workers", "2"], attempt)
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        cluster = subprocess.Popen([sys.executable, "-c", RUNNING_CLUSTER_SOURCE], stdin=subprocess.PIPE,
-                                   stdout=subprocess.PIPE, text=True, cwd=REPO, env=env)
+        cluster = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "cluster", "--workers", "2",
+                                    "--ssp", str(cfg.ssp)], stdout=subprocess.PIPE, text=True, cwd=REPO)
         try:
-            address = cluster.stdout.readline().strip()
-            if not address:
-                raise RuntimeError("the running cluster for the sweep part did not start")
-            sweep(tmp, "running cluster", ["--scheduler", address], -1)  # warms its workers, not kept
+            line = cluster.stdout.readline()
+            if not line.startswith("scheduler "):
+                raise RuntimeError(f"auv-cosim cluster did not start: {line.strip()!r}")
+            address = line.split()[1]
             for attempt in range(cfg.sweep_repeat):
                 sweep(tmp, "serial", ["--serial"], cfg.sweep_repeat + attempt)
                 sweep(tmp, "running cluster", ["--scheduler", address], attempt)
         finally:
-            cluster.communicate(input="", timeout=60)
+            cluster.terminate()
+            cluster.communicate(timeout=60)
     for label, key in (("2 workers", ""), ("running cluster", "_running")):
         out["speedup" + key] = out["serial"]["wall_s"] / out[label]["wall_s"]
         out["speedup_execute" + key] = out["serial"]["execute_s"] / out[label]["execute_s"]
@@ -958,7 +941,7 @@ def print_report(cfg, results: dict, errors: dict) -> None:
         p(f"sweep: {cfg.sweep_runs} runs of {cfg.scenario} (+-50% hydrodynamic coefficients), engine {s['engine']}, "
           f"end-to-end CLI wall time (alternating, best of {cfg.sweep_repeat} each)")
         startup = {"serial": "imports, FMUs loaded", "2 workers": "the same, then the cluster forked",
-                   "running cluster": "connect; its workers are warm"}
+                   "running cluster": "connect to auv-cosim cluster; its workers are warm"}
         for label in ("serial", "2 workers", "running cluster"):
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
@@ -969,8 +952,8 @@ def print_report(cfg, results: dict, errors: dict) -> None:
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
         for label, value in (("2 workers (embedded LocalCluster), end to end", s["speedup"]),
                              ("2 workers (embedded LocalCluster), runs only", s["speedup_execute"]),
-                             ("2 workers of a running cluster (--scheduler), end to end", s["speedup_running"]),
-                             ("2 workers of a running cluster (--scheduler), runs only",
+                             ("2 workers of auv-cosim cluster (--scheduler), end to end", s["speedup_running"]),
+                             ("2 workers of auv-cosim cluster (--scheduler), runs only",
                               s["speedup_execute_running"])):
             p(f"  speed-up vs serial, {label + ':':<58}{value:5.2f}x (target >= 1.7x: "
               f"{'met' if value >= 1.7 else 'NOT met'})")

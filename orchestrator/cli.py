@@ -20,7 +20,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 from .errors import UserError  # noqa: E402
 
 #: Verbs in the order ``--help`` lists them; module names in orchestrator.commands.
-COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "sweep")
+COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "sweep", "cluster")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -18,6 +18,7 @@ unless the design sets ``estimator.X`` itself.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import functools
 import gc
 import hashlib
@@ -528,27 +529,47 @@ def freeze_long_lived_objects() -> None:
     gc.freeze()
 
 
-def _run_on_dask(todo, record, workers, scheduler, timing, start_method):
+def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None):
+    from distributed import Client
+
+    if scheduler:
+        _submit_and_collect(Client(scheduler, timeout=30), todo, record, timing)
+        return
+    with local_cluster(workers, start_method, warm=todo[0]) as cluster:
+        _submit_and_collect(Client(cluster), todo, record, timing)
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int | None = None, start_method: str | None = None, warm: RunSpec | None = None,
+                  **options):
+    """The embedded ``distributed.LocalCluster`` of sweeps, closed on leaving the ``with`` block.
+
+    ``workers`` processes (default one per core), one thread each, started by
+    ``start_method`` (default :func:`worker_start_method`), with the
+    housekeeping of :data:`QUIET_CLUSTER`.  Forked workers start from this
+    process after :func:`warm_up` of ``warm`` (when given) and
+    :func:`freeze_long_lived_objects`.  ``options``: more LocalCluster
+    arguments (``host``, ``scheduler_port``).
+    """
     import logging
 
     import dask
-    from distributed import Client, LocalCluster
+    from distributed import LocalCluster
 
-    if scheduler:
-        client = Client(scheduler, timeout=30)
-        _submit_and_collect(client, None, todo, record, timing)
-        return
     start_method = start_method or worker_start_method()
-    if start_method == "fork":
-        warm_up(todo[0])  # here, once: the forked workers inherit the imports, the FMUs and the kernels
+    if start_method == "fork" and warm is not None:
+        warm_up(warm)  # here, once: the forked workers inherit the imports, the FMUs and the kernels
         freeze_long_lived_objects()
     # On while the cluster lives: a nanny reads the settings again when it restarts a worker.
     with dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
         # failing run is reported through its row, not the log.
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.CRITICAL)
-        _submit_and_collect(Client(cluster), cluster, todo, record, timing)
+                               dashboard_address=None, silence_logs=logging.CRITICAL, **options)
+        try:
+            yield cluster
+        finally:
+            cluster.close()
 
 
 #: Dask settings of the embedded LocalCluster: its housekeeping, down to what a sweep of CPU-bound runs
@@ -582,7 +603,7 @@ def worker_start_method() -> str:
     return "fork" if sys.platform.startswith("linux") else dask.config.get("distributed.worker.multiprocessing-method")
 
 
-def _submit_and_collect(client, cluster, todo, record, timing):
+def _submit_and_collect(client, todo, record, timing):
     from distributed import as_completed
 
     try:
@@ -609,8 +630,6 @@ def _submit_and_collect(client, cluster, todo, record, timing):
         timing["execute_ended"] = time.perf_counter()
     finally:
         client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _progress(total: int, enabled: bool):

@@ -170,3 +170,45 @@ def test_cosimulated_sweep_on_forked_or_spawned_workers_equals_serial(packed_ssp
         for metric in ("max_abs_altitude_error", "final_altitude_error", "rms_altitude_error", "max_abs_beta"):
             assert table.loc[spec.run_id, metric] == serial[metric], metric
 
+
+
+@pytest.mark.slow
+def test_cluster_command_serves_sweeps_until_terminated(packed_ssp, tmp_path):
+    # `auv-cosim cluster` keeps a warmed-up LocalCluster up; `sweep --scheduler` runs on it, and SIGTERM
+    # stops it cleanly (exit 0).
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "cluster", "--workers", "2",
+                             "--ssp", str(packed_ssp)], cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("scheduler tcp://") and "(2 workers, warmed up with" in line, line
+        address = line.split()[1]
+        points = sweep.grid_points(["controller.R_c=10,30"])
+        specs = sweep.make_specs("fig07", points, 2.0, 0.05, monolithic=False, ssp_path=packed_ssp)
+        table = sweep.ResultTable(tmp_path / "on_cluster.parquet")
+        counts = sweep.run_sweep(specs, table, scheduler=address, progress=False)
+        assert (counts["ok"], counts["failed"]) == (2, 0)
+        rows = {r["run_id"]: r for r in table.rows}
+        for spec in specs:
+            assert rows[spec.run_id]["max_abs_altitude_error"] == sweep.run_one(spec)["max_abs_altitude_error"]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "cluster stopped" in out
+
+
+def test_cluster_command_refuses_bad_options_in_one_line(capsys):
+    from orchestrator.cli import main
+
+    assert main(["cluster", "--workers", "0"]) == 2
+    assert main(["cluster", "--port", "70000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["auv-cosim cluster: error: --workers 0: must be >= 1",
+                   "auv-cosim cluster: error: --port 70000: must be in 0..65535 (0: a free port)"]
