@@ -476,11 +476,11 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
             pass
         elif serial:
             warm_up(todo[0])
-            freeze_long_lived_objects()
-            timing["execute_started"] = time.perf_counter()
-            for spec in todo:
-                record(run_one(spec))
-            timing["execute_ended"] = time.perf_counter()
+            with long_lived_objects_frozen():
+                timing["execute_started"] = time.perf_counter()
+                for spec in todo:
+                    record(run_one(spec))
+                timing["execute_ended"] = time.perf_counter()
         else:
             _run_on_dask(todo, record, workers, scheduler, timing, start_method)
     finally:
@@ -514,19 +514,26 @@ def warm_up(spec: RunSpec) -> None:
             pass
 
 
-def freeze_long_lived_objects() -> None:
-    """Collect once, then take every object alive now out of the cyclic garbage collector (``gc.freeze``).
+@contextlib.contextmanager
+def long_lived_objects_frozen():
+    """Collect once, then keep every object alive now out of the cyclic garbage collector until the end.
 
-    Called in the sweep's own process after :func:`warm_up`: the imports and
+    Entered in the sweep's own process after :func:`warm_up`: the imports and
     the loaded FMUs are about 200,000 tracked objects, which every full
     collection traverses (0.1 s each, about one per 16 runs of fig07), and in a
     forked worker that traversal writes to each page inherited from this
-    process (copy-on-write).  Python's documentation recommends ``gc.freeze``
+    process (copy-on-write); Python's documentation recommends ``gc.freeze``
     before ``fork`` for that reason.  The runs' own objects are collected as
-    before; remote workers (``--scheduler``) are left alone.
+    before; on leaving, ``gc.unfreeze`` gives the frozen objects back to the
+    collector (a notebook running many sweeps leaks nothing).  Remote workers
+    (``--scheduler``) are left alone.
     """
     gc.collect()
     gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None):
@@ -547,8 +554,8 @@ def local_cluster(workers: int | None = None, start_method: str | None = None, w
     ``workers`` processes (default one per core), one thread each, started by
     ``start_method`` (default :func:`worker_start_method`), with the
     housekeeping of :data:`QUIET_CLUSTER`.  Forked workers start from this
-    process after :func:`warm_up` of ``warm`` (when given) and
-    :func:`freeze_long_lived_objects`.  ``options``: more LocalCluster
+    process after :func:`warm_up` of ``warm`` (when given), inside
+    :func:`long_lived_objects_frozen`.  ``options``: more LocalCluster
     arguments (``host``, ``scheduler_port``).
     """
     import logging
@@ -559,9 +566,9 @@ def local_cluster(workers: int | None = None, start_method: str | None = None, w
     start_method = start_method or worker_start_method()
     if start_method == "fork" and warm is not None:
         warm_up(warm)  # here, once: the forked workers inherit the imports, the FMUs and the kernels
-        freeze_long_lived_objects()
+    frozen = long_lived_objects_frozen() if start_method == "fork" else contextlib.nullcontext()
     # On while the cluster lives: a nanny reads the settings again when it restarts a worker.
-    with dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
+    with frozen, dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
         # failing run is reported through its row, not the log.
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,

@@ -212,3 +212,24 @@ def test_cluster_command_refuses_bad_options_in_one_line(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["auv-cosim cluster: error: --workers 0: must be >= 1",
                    "auv-cosim cluster: error: --port 70000: must be in 0..65535 (0: a free port)"]
+
+
+def test_serial_sweep_freezes_the_long_lived_objects_only_while_it_runs(monkeypatch, tmp_path):
+    # gc.freeze during the runs (no full collection over the imports' objects), gc.unfreeze after: a
+    # notebook that runs many sweeps gets its objects back under the collector.
+    import gc
+
+    frozen_during = []
+    original = sweep.run_one
+
+    def run_one(spec):
+        frozen_during.append(gc.get_freeze_count())
+        return original(spec)
+
+    monkeypatch.setattr(sweep, "run_one", run_one)
+    specs = sweep.make_specs("fig07", sweep.grid_points(["controller.R_c=10,30"]), 1.0, 0.05, monolithic=True)
+    before = gc.get_freeze_count()
+    counts = sweep.run_sweep(specs, sweep.ResultTable(tmp_path / "t.parquet"), serial=True, progress=False)
+    assert counts["ok"] == 2
+    assert len(frozen_during) == 2 and min(frozen_during) > 10_000  # the imports' objects, frozen
+    assert gc.get_freeze_count() == before
