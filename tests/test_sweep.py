@@ -124,6 +124,15 @@ def test_cli_sweep_serial_writes_table_and_plot(tmp_path, capsys):
     assert "4 already done" in capsys.readouterr().out
 
 
+def test_cli_worker_start_without_embedded_cluster_is_one_line_user_error(tmp_path, capsys):
+    from orchestrator.cli import main
+
+    assert main(["sweep", "--monolithic", "--serial", "--worker-start", "spawn", "-o", str(tmp_path / "x.parquet")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--worker-start applies to the embedded cluster only" in err[0]
+    assert not (tmp_path / "x.parquet").exists()
+
+
 def test_cli_bad_parameter_is_one_line_user_error(tmp_path, capsys):
     from orchestrator.cli import main
 

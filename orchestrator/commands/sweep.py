@@ -71,6 +71,9 @@ def run(args) -> int:
     try:
         if args.workers is not None and args.workers < 1:
             raise sweep.SweepError(f"--workers {args.workers}: must be >= 1")
+        if args.worker_start and (args.serial or args.scheduler):
+            raise sweep.SweepError("--worker-start applies to the embedded cluster only, not with --serial or "
+                                   "--scheduler")
         if not (args.step > 0.0 and args.stop_time > 0.0):
             raise sweep.SweepError("--stop-time and --step must be > 0")
         points = sweep.grid_points(args.grid)
