@@ -124,6 +124,16 @@ def test_cli_sweep_serial_writes_table_and_plot(tmp_path, capsys):
     assert "4 already done" in capsys.readouterr().out
 
 
+def test_cli_monte_carlo_without_anything_to_draw_is_one_line_user_error(tmp_path, capsys):
+    # N identical samples would silently collapse to one run (same run id)
+    from orchestrator.cli import main
+
+    assert main(["sweep", "--monolithic", "--monte-carlo", "8", "-o", str(tmp_path / "x.parquet")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--monte-carlo 8 draws nothing" in err[0]
+    assert not (tmp_path / "x.parquet").exists()
+
+
 def test_cli_worker_start_without_embedded_cluster_is_one_line_user_error(tmp_path, capsys):
     from orchestrator.cli import main
 

@@ -82,6 +82,9 @@ def run(args) -> int:
                          for text in getattr(args, kind)]
         if (distributions or args.hydro_uncertainty) and not args.monte_carlo:
             raise sweep.SweepError("distributions and --hydro-uncertainty need --monte-carlo N")
+        if args.monte_carlo and not (distributions or args.hydro_uncertainty):
+            raise sweep.SweepError(f"--monte-carlo {args.monte_carlo} draws nothing: give a distribution "
+                                   "(--uniform, --normal, --integers, --choice) or --hydro-uncertainty")
         if args.monte_carlo:
             base = sweep.read_ssv(sweep.scenario_path(args.scenario, args.scenario_dir))
             samples = sweep.monte_carlo_samples(args.monte_carlo, args.seed, distributions, args.hydro_uncertainty,
