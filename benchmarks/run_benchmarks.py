@@ -745,8 +745,6 @@ def bench_sweep(cfg) -> dict:
         wall = time.perf_counter() - started
         if proc.returncode != 0:
             raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
-        if attempt < 0:
-            return
         split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
         frame = pd.read_parquet(table)
         execute = float(split.group(2)) if split else math.nan
