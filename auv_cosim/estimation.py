@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from ._jit import jit
 from .linear_model import LinearModel, heave_pitch_inertia
@@ -45,6 +44,10 @@ ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
 
 def van_loan_discretisation(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = e^{A h} and Q_d = int_0^h e^{A s} Q e^{A^T s} ds by Van Loan's method."""
+    # scipy.linalg here, not at the top: its import is 0.2 s of every process that imports the schemas
+    # (auv_cosim.parameters), a sweep client or a CLI command among them, and only designs need it.
+    import scipy.linalg
+
     n = A.shape[0]
     big = np.zeros((2 * n, 2 * n))
     big[:n, :n] = -A
@@ -58,6 +61,8 @@ def van_loan_discretisation(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.
 
 def zoh_input_matrix(A: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:
     """Gamma = int_0^h e^{A s} ds B, the zero-order-hold input matrix."""
+    import scipy.linalg  # see van_loan_discretisation
+
     n, m = B.shape
     big = np.zeros((n + m, n + m))
     big[:n, :n] = A
@@ -85,6 +90,8 @@ def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) ->
         raise ValueError(f"communication step h={h!r} must be > 0 s")
     phi, q_d = van_loan_discretisation(model.A, Q_o, h)
     gamma = zoh_input_matrix(model.A, model.B, h)
+    import scipy.linalg  # see van_loan_discretisation
+
     r_d = R_o / h
     C = model.C
     p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
