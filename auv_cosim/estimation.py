@@ -88,10 +88,10 @@ def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) ->
     """Discrete-time equivalent of the continuous filter design (Q_o, R_o) at step ``h`` (s)."""
     if not (math.isfinite(h) and h > 0.0):
         raise ValueError(f"communication step h={h!r} must be > 0 s")
-    phi, q_d = van_loan_discretisation(model.A, Q_o, h)
-    gamma = zoh_input_matrix(model.A, model.B, h)
     import scipy.linalg  # see van_loan_discretisation
 
+    phi, q_d = van_loan_discretisation(model.A, Q_o, h)
+    gamma = zoh_input_matrix(model.A, model.B, h)
     r_d = R_o / h
     C = model.C
     p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
@@ -255,7 +255,12 @@ def nonlinear_prediction(c: tuple, wing_constants: tuple, x: np.ndarray, beta: f
     ``beta`` (``VehicleParams._wing_constants``) computed here: one compiled
     call from Python (each costs about 1 us).
     """
-    wing = _wing_input_terms(wing_constants, beta)
+    _propagate_into(c, _wing_input_terms(wing_constants, beta), x, h, substeps, x_prior)
+
+
+@jit
+def _propagate_into(c: tuple, wing: tuple, x: np.ndarray, h: float, substeps: int, x_prior: np.ndarray) -> None:
+    """:func:`_propagate_estimate` from the array ``x`` into the array ``x_prior``, wing terms given."""
     x0, x1, x2, x3, x4 = _propagate_estimate(c, (x[0], x[1], x[2], x[3], x[4]), wing, h, substeps)
     x_prior[0], x_prior[1], x_prior[2], x_prior[3], x_prior[4] = x0, x1, x2, x3, x4
 
@@ -265,11 +270,12 @@ def ekf_time_update(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float,
                     h: float, substeps: int, x_prior: np.ndarray) -> np.ndarray:
     """Full-EKF time update over ``h`` with ``beta`` held (Eqs. 26-28); returns P_prior, writes x_prior.
 
-    x_prior: :func:`nonlinear_prediction`; P_prior: :func:`ekf_covariance_prior`
-    with F at ``x``.  One compiled call for both.
+    x_prior as :func:`nonlinear_prediction`; P_prior: :func:`ekf_covariance_prior`
+    with F at ``x``.  One compiled call for both, the wing terms formed once.
     """
-    nonlinear_prediction(c, wing_constants, x, beta, h, substeps, x_prior)
-    return ekf_covariance_prior(c, _wing_input_terms(wing_constants, beta), x[0], x[2], p, q_d, h)
+    wing = _wing_input_terms(wing_constants, beta)
+    _propagate_into(c, wing, x, h, substeps, x_prior)
+    return ekf_covariance_prior(c, wing, x[0], x[2], p, q_d, h)
 
 
 @jit
@@ -435,7 +441,7 @@ class StateEstimator:
                 self.P = 0.5 * (p_prior + p_prior.T)
             else:
                 self._p_missed = filt.P_prior if p_prior is None else p_prior
-            self.x_hat = prior.copy() if prior is self._prior else prior
+            self.x_hat = prior.copy()  # prior is the scratch array
         return self.x_hat
 
     def _full_ekf_prior(self, filt: SampledFilter, beta: float, h: float, x_prior: np.ndarray) -> np.ndarray:

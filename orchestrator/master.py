@@ -550,9 +550,7 @@ class FmuSystem:
         code, k, n_rows = self._c_run(self._c_run_address, h, n_steps, every, k_first, k_stop, rows.ctypes.data,
                                       len(rows), None if trace is None else trace.ctypes.data)
         if code >= 16:
-            slave, status = divmod(code - 16, 8)
-            slave, call = divmod(slave, 3)
-            self._refusal(slave, STEP_FUNCTIONS[call], status)
+            self._refusal_of_code(code)
             code = 2
         return code, k, n_rows
 
@@ -590,9 +588,7 @@ class FmuSystem:
                             t, h, self._c_seconds_address)
         if code < 16:
             return code == 0
-        k, status = divmod(code - 16, 8)
-        k, call = divmod(k, 3)
-        raise self._refusal(k, STEP_FUNCTIONS[call], status)
+        raise self._refusal_of_code(code)
 
     def _prepare_c_step(self) -> None:
         """The plan of orchestrator/_stepper.c: one _StepperSlave per slave, arrays kept alive here."""
@@ -653,6 +649,12 @@ class FmuSystem:
         set_real, do_step, get_real = functions
         return (s.fmu.component, set_real, s.in_vr_array, len(s.in_vrs), s.in_values, s.in_src,
                 do_step, get_real, s.out_vr_array, len(s.out_vrs), s.out_values, s.out_lo, s.out_hi)
+
+    def _refusal_of_code(self, code: int):
+        """:meth:`_refusal` of a C step's failure code 16 + 8 (3 k + call) + status (orchestrator/_stepper.c)."""
+        k, status = divmod(code - 16, 8)
+        k, call = divmod(k, 3)
+        return self._refusal(k, STEP_FUNCTIONS[call], status)
 
     def _refusal(self, k: int, function: str, status: int):
         """fmpy's exception for slave ``k``'s refused ``function``; :attr:`failed` names the slave for failure()."""

@@ -101,12 +101,8 @@ def test_c_step_and_python_step_give_the_same_run(packed_ssp, monkeypatch):
     assert 0.0 < inside["fmi2GetReal"] < inside["fmi2DoStep"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("stepper", ["c", "python"])
-def test_refused_step_names_the_fmu_and_its_message(packed_ssp, tmp_path, monkeypatch, stepper):
-    """A NaN reaching the plant's input: its fmi2DoStep returns fmi2Error; the failure names the plant."""
-    from fmpy.fmi1 import FMICallException
-
+def _instantiated_fmus(packed_ssp, tmp_path, monkeypatch, stepper: str) -> FmuSystem:
+    """The SSP's FMUs with the default scenario, instantiated for 10 s, stepped by ``stepper`` (skip if not built)."""
     from orchestrator import master
     from orchestrator.master import parameter_list, typed_values
     from orchestrator.ssp_files import open_ssp, read_ssd
@@ -118,6 +114,16 @@ def test_refused_step_names_the_fmu_and_its_message(packed_ssp, tmp_path, monkey
     fmus = FmuSystem(system, str(tmp_path))
     _name, params = parameter_list(system, {}, None, None)
     fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
+    return fmus
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stepper", ["c", "python"])
+def test_refused_step_names_the_fmu_and_its_message(packed_ssp, tmp_path, monkeypatch, stepper):
+    """A NaN reaching the plant's input: its fmi2DoStep returns fmi2Error; the failure names the plant."""
+    from fmpy.fmi1 import FMICallException
+
+    fmus = _instantiated_fmus(packed_ssp, tmp_path, monkeypatch, stepper)
     try:
         assert fmus.stepper == stepper
         assert fmus.step(0.0, 0.05) is True
@@ -168,17 +174,7 @@ def test_value_the_fmu_refuses_fails_at_initialisation_with_its_message(packed_s
 @pytest.mark.parametrize("stepper", ["c", "python"])
 def test_run_records_the_rows_it_should_and_stops_at_a_refusal(packed_ssp, tmp_path, monkeypatch, stepper):
     """FmuSystem.run: rows at multiples of ``every`` and at the last step, a full row block, a refused step."""
-    from orchestrator import master
-    from orchestrator.master import parameter_list, typed_values
-    from orchestrator.ssp_files import open_ssp, read_ssd
-
-    if stepper == "c" and master._c_stepper() is None:
-        pytest.skip("orchestrator._stepper not built")
-    monkeypatch.setenv(master.STEPPER_VARIABLE, stepper)
-    system = read_ssd(open_ssp(str(packed_ssp), str(tmp_path / "ssp")))
-    fmus = FmuSystem(system, str(tmp_path))
-    _name, params = parameter_list(system, {}, None, None)
-    fmus.instantiate(typed_values(params, fmus.parameter_types()), 10.0)
+    fmus = _instantiated_fmus(packed_ssp, tmp_path, monkeypatch, stepper)
     h = 0.05
     try:
         assert fmus.stepper == stepper

@@ -335,32 +335,35 @@ class ComponentSlave(Fmi2Slave):
     def get_real(self, vrs):
         last, read = self._last_read
         if vrs != last:
-            if self._real_readers is None:
-                self._real_accessors()
-            key = tuple(vrs)
-            read = self._real_readers.get(key)
+            read = self._accessor(vrs, "_real_readers", self._real_reader)
             if read is None:
-                try:
-                    read = self._real_readers[key] = self._real_reader(key)
-                except KeyError:
-                    return super().get_real(vrs)
+                return super().get_real(vrs)
             self._last_read = (list(vrs), read)
         return read()
 
     def set_real(self, vrs, values):
         last, write = self._last_written
         if vrs != last:
-            if self._real_writers is None:
-                self._real_accessors()
-            key = tuple(vrs)
-            write = self._real_writers.get(key)
+            write = self._accessor(vrs, "_real_writers", self._real_writer)
             if write is None:
-                try:
-                    write = self._real_writers[key] = self._real_writer(key)
-                except KeyError:
-                    return super().set_real(vrs, values)
+                return super().set_real(vrs, values)
             self._last_written = (list(vrs), write)
         write(values)
+
+    def _accessor(self, vrs, cache: str, build):
+        """The reader or writer of ``vrs`` from the dict attribute ``cache``, built on first use; None when
+        ``build`` refuses (KeyError: a reference it does not handle, left to pythonfmu's own method)."""
+        if self._real_readers is None:
+            self._real_accessors()
+        key = tuple(vrs)
+        accessors = getattr(self, cache)
+        accessor = accessors.get(key)
+        if accessor is None:
+            try:
+                accessor = accessors[key] = build(key)
+            except KeyError:
+                return None
+        return accessor
 
     def _load_start_values(self) -> dict:
         # The built FMU carries the values in a resource file, so that
