@@ -347,10 +347,8 @@ def _ssp_directory(ssp_path: str) -> str:
 def run_one(spec: RunSpec) -> dict:
     """Execute one run; returns its table row.  Never raises: a failure is a row with ``error``."""
     started, cpu_started = time.perf_counter(), time.process_time()
-    row = {"run_id": spec.run_id, "scenario": spec.scenario, "engine": "monolithic" if spec.monolithic else "cosim",
-           "stop_time": spec.stop_time, "step": spec.step, "sample": spec.sample,
-           "parameters": json.dumps(spec.overrides, sort_keys=True), "pid": os.getpid()}
-    row.update({f"param:{k}": v for k, v in spec.overrides.items()})
+    row = _row_of(spec)
+    row["pid"] = os.getpid()
     try:
         results = simulate(spec)
         row.update(summary_metrics(results))
@@ -445,13 +443,15 @@ class ResultTable:
 
 def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = None, scheduler: str | None = None,
               serial: bool = False, progress: bool = True, retry_failed: bool = False,
-              start_method: str | None = None) -> dict:
+              start_method: str | None = None, runs_per_task: int | None = None) -> dict:
     """Run the specs not yet in ``table`` and add their rows as they finish.
 
     ``serial`` runs in this process (no Dask); else on ``scheduler`` (an
     existing Dask cluster) or an embedded ``LocalCluster`` with ``workers``
     processes (one per core by default), one thread each, started by
-    ``start_method`` (default :func:`worker_start_method`).
+    ``start_method`` (default :func:`worker_start_method`).  On Dask, each
+    task executes ``runs_per_task`` runs one after another (default
+    :func:`default_runs_per_task`); their rows are recorded when the task ends.
     Returns counts: total, skipped, ok, failed, the wall time (s) and its
     split: ``startup_s`` (cluster start and :func:`warm_up` of every worker,
     or of this process when serial), ``execute_s`` (the runs themselves, to
@@ -482,7 +482,7 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
                     record(run_one(spec))
                 timing["execute_ended"] = time.perf_counter()
         else:
-            _run_on_dask(todo, record, workers, scheduler, timing, start_method)
+            _run_on_dask(todo, record, workers, scheduler, timing, start_method, runs_per_task)
     finally:
         table.flush()
         bar.close()
@@ -536,14 +536,43 @@ def long_lived_objects_frozen():
         gc.unfreeze()
 
 
-def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None):
+def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None, runs_per_task=None):
     from distributed import Client
 
     if scheduler:
-        _submit_and_collect(Client(scheduler, timeout=30), todo, record, timing)
+        _submit_and_collect(Client(scheduler, timeout=30), todo, record, timing, runs_per_task)
         return
     with local_cluster(workers, start_method, warm=todo[0]) as cluster:
-        _submit_and_collect(Client(cluster), todo, record, timing)
+        _submit_and_collect(Client(cluster), todo, record, timing, runs_per_task)
+
+
+#: Macro steps one Dask task may hold (see :func:`default_runs_per_task`): ten headline runs
+#: (2,000 steps each), about 1 s of co-simulation on one core of the benchmark machine.
+TASK_STEPS = 20_000
+
+
+def default_runs_per_task(n_runs: int, n_threads: int, steps_per_run: int) -> int:
+    """Runs per Dask task: enough to amortise Dask's cost per task, few enough to balance the workers.
+
+    Each task costs the scheduler, the worker and the client a handful of
+    messages (submit, compute, finished, fetch the row, release): 5-10 ms of
+    CPU per task measured with 2 workers on 2 cores, on the same cores as the
+    runs, against 0.1 s for a run of ``fig07``.  16 such runs on 2 workers,
+    alternating with serial sweeps, 6 rounds: 1.73x faster than serial with
+    one run per task, 1.83x with two, 1.89x with four (docs/benchmarks.md).
+    So a task holds ``ceil(n_runs / (2 n_threads))`` runs (each worker
+    thread still gets two tasks or more, which keeps them balanced when the
+    runs differ in length), but at most :data:`TASK_STEPS` macro steps (a
+    task is the unit of progress: its rows arrive, and survive a Ctrl-C,
+    when it ends), and at least one run.
+    """
+    share = math.ceil(n_runs / (2 * max(1, n_threads)))
+    return max(1, min(share, TASK_STEPS // max(1, steps_per_run)))
+
+
+def run_batch(specs: list[RunSpec]) -> list[dict]:
+    """:func:`run_one` of each spec in turn, in this process: one Dask task of a sweep."""
+    return [run_one(spec) for spec in specs]
 
 
 @contextlib.contextmanager
@@ -610,33 +639,51 @@ def worker_start_method() -> str:
     return "fork" if sys.platform.startswith("linux") else dask.config.get("distributed.worker.multiprocessing-method")
 
 
-def _submit_and_collect(client, todo, record, timing):
+def _submit_and_collect(client, todo, record, timing, runs_per_task=None):
     from distributed import as_completed
 
     try:
         client.run(warm_up, todo[0])  # on every worker, in parallel
         timing["execute_started"] = time.perf_counter()
+        if runs_per_task is None:
+            steps = max(round(s.stop_time / s.step) for s in todo)
+            runs_per_task = default_runs_per_task(len(todo), sum(client.nthreads().values()), steps)
         by_key = {}
         futures = []
-        for spec in todo:
-            future = client.submit(run_one, spec, key=f"run-{spec.run_id}", pure=False, retries=0)
-            by_key[future.key] = spec
+        for first in range(0, len(todo), runs_per_task):
+            batch = todo[first:first + runs_per_task]
+            future = client.submit(run_batch, batch, key=f"runs-{batch[0].run_id}-{len(batch)}", pure=False,
+                                   retries=0)
+            by_key[future.key] = batch
             futures.append(future)
         for future in as_completed(futures):
-            spec = by_key[future.key]
+            batch = by_key[future.key]
             try:
-                row = future.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. a worker died: record it, go on
-                row = {"run_id": spec.run_id, "scenario": spec.scenario, "sample": spec.sample,
-                       "engine": "monolithic" if spec.monolithic else "cosim", "stop_time": spec.stop_time,
-                       "step": spec.step, "parameters": json.dumps(spec.overrides, sort_keys=True),
-                       "status": "failed", "error": f"{type(exc).__name__}: {exc}", "finished_at": time.time()}
-                row.update({f"param:{k}": v for k, v in spec.overrides.items()})
-            record(row)
+                rows = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. a worker died: record its runs as failed, go on
+                rows = [_failed_row(spec, exc) for spec in batch]
+            for row in rows:
+                record(row)
             future.release()
         timing["execute_ended"] = time.perf_counter()
     finally:
         client.close()
+
+
+def _row_of(spec: RunSpec) -> dict:
+    """What a run's row says about the run itself (its id, scenario, engine, horizon, parameters)."""
+    row = {"run_id": spec.run_id, "scenario": spec.scenario, "engine": "monolithic" if spec.monolithic else "cosim",
+           "stop_time": spec.stop_time, "step": spec.step, "sample": spec.sample,
+           "parameters": json.dumps(spec.overrides, sort_keys=True)}
+    row.update({f"param:{k}": v for k, v in spec.overrides.items()})
+    return row
+
+
+def _failed_row(spec: RunSpec, exc: BaseException) -> dict:
+    """The row of a run whose task failed outside :func:`run_one` (its worker died, say)."""
+    row = _row_of(spec)
+    row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}", "finished_at": time.time()})
+    return row
 
 
 def _progress(total: int, enabled: bool):

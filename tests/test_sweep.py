@@ -105,6 +105,45 @@ def test_small_sweep_on_local_cluster_resumes_and_records_failure(tmp_path):
     assert second.drop(index=first.index)["param:controller.R_c"].tolist() == [50.0]
 
 
+@pytest.mark.parametrize("n_runs, n_threads, steps, expected", [
+    (16, 2, 2000, 4),     # the benchmark's sweep: two tasks of four headline runs per worker
+    (3, 2, 2000, 1),      # fewer runs than two per thread: one each
+    (1000, 2, 2000, 10),  # a big sweep: at most TASK_STEPS macro steps per task
+    (16, 2, 72000, 1),    # 1-hour runs: one per task
+    (64, 8, 2000, 4),
+])
+def test_runs_per_task_balances_threads_and_bounds_the_task(n_runs, n_threads, steps, expected):
+    assert sweep.default_runs_per_task(n_runs, n_threads, steps) == expected
+
+
+@pytest.mark.slow
+def test_batched_tasks_record_each_run_with_its_own_status(tmp_path):
+    # Two runs per task: the failing run (R_c = -1) shares its task with a good one; each gets its own row.
+    points = sweep.grid_points(["controller.R_c=10,-1,30"])
+    specs = sweep.make_specs("fig07", points, STOP_TIME, 0.05, monolithic=True)
+    table_path = tmp_path / "sweep.parquet"
+    counts = sweep.run_sweep(specs, sweep.ResultTable(table_path), workers=2, progress=False, runs_per_task=2)
+    assert (counts["ok"], counts["failed"]) == (2, 1)
+    table = pd.read_parquet(table_path).set_index("param:controller.R_c")
+    assert table.loc[-1.0, "status"] == "failed" and "R_c" in table.loc[-1.0, "error"]
+    assert table.loc[10.0, "pid"] == table.loc[-1.0, "pid"]  # one task, one worker
+    serial = sweep.run_one(specs[2])
+    assert table.loc[30.0, "max_abs_altitude_error"] == serial["max_abs_altitude_error"]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--runs-per-task", "0"], "--runs-per-task 0: must be >= 1"),
+    (["--runs-per-task", "2", "--serial"], "--runs-per-task applies to Dask only"),
+])
+def test_cli_bad_runs_per_task_is_one_line_user_error(tmp_path, capsys, extra, message):
+    from orchestrator.cli import main
+
+    assert main(["sweep", "--monolithic", "--grid", "plant.u0=1,2", "-o", str(tmp_path / "x.parquet")] + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x.parquet").exists()
+
+
 def test_cli_sweep_serial_writes_table_and_plot(tmp_path, capsys):
     from orchestrator.cli import main
 

@@ -56,6 +56,9 @@ def register(subparsers) -> None:
     p.add_argument("--worker-start", choices=("fork", "spawn", "forkserver"), default=None,
                    help="how the embedded LocalCluster starts its workers (default: fork on Linux, after this "
                         "process has loaded the FMUs; else Dask's distributed.worker.multiprocessing-method)")
+    p.add_argument("--runs-per-task", type=int, default=None, metavar="N",
+                   help="runs per Dask task, executed one after another on one worker (default: enough to "
+                        "give each worker thread about two tasks, at most 20,000 macro steps per task)")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE", help="box plot of a metric's distribution")
@@ -74,6 +77,10 @@ def run(args) -> int:
         if args.worker_start and (args.serial or args.scheduler):
             raise sweep.SweepError("--worker-start applies to the embedded cluster only, not with --serial or "
                                    "--scheduler")
+        if args.runs_per_task is not None and args.runs_per_task < 1:
+            raise sweep.SweepError(f"--runs-per-task {args.runs_per_task}: must be >= 1")
+        if args.runs_per_task is not None and args.serial:
+            raise sweep.SweepError("--runs-per-task applies to Dask only, not with --serial")
         if not (args.step > 0.0 and args.stop_time > 0.0):
             raise sweep.SweepError("--stop-time and --step must be > 0")
         points = sweep.grid_points(args.grid)
@@ -97,7 +104,7 @@ def run(args) -> int:
         table = sweep.ResultTable(args.output)
         counts = sweep.run_sweep(specs, table, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
                                  progress=not args.no_progress, retry_failed=args.retry_failed,
-                                 start_method=args.worker_start)
+                                 start_method=args.worker_start, runs_per_task=args.runs_per_task)
         sys.stdout.write(f"{counts['total']} runs: {counts['skipped']} already done, {counts['ok']} ok, "
                          f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s (start-up "
                          f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s, shutdown "
