@@ -721,18 +721,18 @@ def bench_memory(cfg) -> dict:
 def bench_sweep(cfg) -> dict:
     """16 runs of the headline scenario under +-50% coefficient uncertainty: serial vs 2 Dask workers.
 
-    Each sweep is a fresh ``auv-cosim sweep`` process.  First ``--serial`` and ``--workers 2`` (the
-    embedded LocalCluster, started by the command) alternate, best of ``cfg.sweep_repeat`` each, with
+    Each sweep is a fresh ``auv-cosim sweep`` process.  First ``cfg.sweep_repeat`` rounds of
+    ``--serial`` then ``--workers 2`` (the embedded LocalCluster, started by the command), with
     nothing else running.  Then ``auv-cosim cluster --workers 2`` is started and left running (what
-    iterating on a design with a cluster kept up costs; it warms its workers up with the SSP), and
-    ``--serial`` and ``--scheduler`` of it alternate the same way; "serial" is the best serial sweep of
-    both phases.
+    iterating on a design with a cluster kept up costs; it warms its workers up with the SSP), and as
+    many rounds of ``--serial`` then ``--scheduler`` of it.  A round's ratio compares the two sweeps
+    run one after the other, so a drift of the machine's speed over the minutes this takes moves
+    both; the medians of the rounds' ratios are the figures.
     """
     import re
+    import statistics
 
     import pandas as pd
-
-    out = {}
 
     def sweep(tmp, label, extra, attempt):
         table = os.path.join(tmp, f"{label.replace(' ', '_')}_{attempt}.parquet")
@@ -747,21 +747,21 @@ def bench_sweep(cfg) -> dict:
             raise RuntimeError(f"sweep {label} failed: {proc.stderr.strip()[-500:]}")
         split = re.search(r"start-up ([0-9.]+) s, runs ([0-9.]+) s", proc.stdout)
         frame = pd.read_parquet(table)
-        execute = float(split.group(2)) if split else math.nan
-        if label in out and not execute < out[label]["execute_s"]:
-            return
-        out[label] = {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
-                      "sum_run_wall_s": float(frame["wall_time_s"].sum()),
-                      "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
-                      "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
-                      "startup_s": float(split.group(1)) if split else math.nan,
-                      "execute_s": execute, "command": " ".join(cmd[1:])}
+        # The runs: from the first run's start to the last run's end, by the rows' own clocks (one host,
+        # time.time()); the summary line's 0.1 s resolution is 8 % of the parallel runs.
+        execute = float(frame["finished_at"].max() - (frame["finished_at"] - frame["wall_time_s"]).min())
+        return {"wall_s": wall, "runs": len(frame), "ok": int((frame["status"] == "ok").sum()),
+                "sum_run_wall_s": float(frame["wall_time_s"].sum()),
+                "sum_run_cpu_s": float(frame["cpu_time_s"].sum()),
+                "cpu_per_worker_s": [float(v) for v in frame.groupby("pid")["cpu_time_s"].sum()],
+                "startup_s": float(split.group(1)) if split else math.nan,
+                "execute_s": execute, "command": " ".join(cmd[1:])}
 
+    rounds = {"2 workers": [], "running cluster": []}  # per round: (serial sweep, parallel sweep)
     with tempfile.TemporaryDirectory() as tmp:
-        # Alternating, best of each: a shared machine's speed drifts over the tens of seconds this takes.
         for attempt in range(cfg.sweep_repeat):
-            sweep(tmp, "serial", ["--serial"], attempt)
-            sweep(tmp, "2 workers", ["--workers", "2"], attempt)
+            rounds["2 workers"].append((sweep(tmp, "serial", ["--serial"], attempt),
+                                        sweep(tmp, "2 workers", ["--workers", "2"], attempt)))
         cluster = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "cluster", "--workers", "2",
                                     "--ssp", str(cfg.ssp)], stdout=subprocess.PIPE, text=True, cwd=REPO)
         try:
@@ -770,15 +770,23 @@ def bench_sweep(cfg) -> dict:
                 raise RuntimeError(f"auv-cosim cluster did not start: {line.strip()!r}")
             address = line.split()[1]
             for attempt in range(cfg.sweep_repeat):
-                sweep(tmp, "serial", ["--serial"], cfg.sweep_repeat + attempt)
-                sweep(tmp, "running cluster", ["--scheduler", address], attempt)
+                rounds["running cluster"].append((sweep(tmp, "serial", ["--serial"], cfg.sweep_repeat + attempt),
+                                                  sweep(tmp, "running cluster", ["--scheduler", address], attempt)))
         finally:
             cluster.terminate()
             cluster.communicate(timeout=60)
-    for label, key in (("2 workers", ""), ("running cluster", "_running")):
-        out["speedup" + key] = out["serial"]["wall_s"] / out[label]["wall_s"]
-        out["speedup_execute" + key] = out["serial"]["execute_s"] / out[label]["execute_s"]
-    out["engine"] = "monolithic" if cfg.sweep_monolithic else "cosim"
+    out = {"engine": "monolithic" if cfg.sweep_monolithic else "cosim", "rounds": rounds}
+    for label, pairs in rounds.items():
+        for key, what in (("wall_s", "end_to_end"), ("execute_s", "runs")):
+            ratios = [serial[key] / parallel[key] for serial, parallel in pairs]
+            out[f"{label}: {what}"] = {"median": statistics.median(ratios), "min": min(ratios), "max": max(ratios),
+                                       "rounds": ratios}
+    serials = [serial for pairs in rounds.values() for serial, _ in pairs]
+    out["serial"] = min(serials, key=lambda r: r["execute_s"])  # the fastest of each kind, to show the split
+    for label, pairs in rounds.items():
+        out[label] = min((parallel for _, parallel in pairs), key=lambda r: r["execute_s"])
+    out["serial_fixed_s"] = statistics.median(r["wall_s"] - r["execute_s"] for r in serials)
+    out["serial_runs_s"] = statistics.median(r["execute_s"] for r in serials)
     return out
 
 
@@ -937,32 +945,33 @@ def print_report(cfg, results: dict, errors: dict) -> None:
     if "sweep" in results:
         s = results["sweep"]
         p(f"sweep: {cfg.sweep_runs} runs of {cfg.scenario} (+-50% hydrodynamic coefficients), engine {s['engine']}, "
-          f"end-to-end CLI wall time (alternating, best of {cfg.sweep_repeat} each)")
+          f"each sweep a fresh CLI process; {cfg.sweep_repeat} rounds of serial then parallel, the embedded "
+          f"cluster's rounds first, then those of a kept-up cluster")
+        p("  the fastest sweep of each kind: CLI wall time = the rest + start-up (the sweep's summary line) + runs")
+        p("  (first run's start to last run's end, from the rows):")
         startup = {"serial": "imports, FMUs loaded", "2 workers": "the same, then the cluster forked",
                    "running cluster": "connect to auv-cosim cluster; its workers are warm"}
         for label in ("serial", "2 workers", "running cluster"):
             r = s[label]
             workers = ", ".join(f"{v:.1f}" for v in r["cpu_per_worker_s"])
             rest = r["wall_s"] - r["startup_s"] - r["execute_s"]
-            p(f"  {label:<15} {r['wall_s']:5.1f} s wall = interpreter, CLI and shutdown {rest:.1f} s + start-up "
-              f"{r['startup_s']:.1f} s ({startup[label]}) + runs {r['execute_s']:.1f} s")
+            p(f"  {label:<15} {r['wall_s']:5.2f} s wall = interpreter, CLI and shutdown {rest:.2f} s + start-up "
+              f"{r['startup_s']:.1f} s ({startup[label]}) + runs {r['execute_s']:.2f} s")
             p(f"  {'':<15} {r['ok']}/{r['runs']} ok; sum over the runs: {r['sum_run_wall_s']:.1f} s wall, "
               f"{r['sum_run_cpu_s']:.1f} s CPU; run CPU per process: {workers} s")
-        for label, value in (("2 workers (embedded LocalCluster), end to end", s["speedup"]),
-                             ("2 workers (embedded LocalCluster), runs only", s["speedup_execute"]),
-                             ("2 workers of auv-cosim cluster (--scheduler), end to end", s["speedup_running"]),
-                             ("2 workers of auv-cosim cluster (--scheduler), runs only",
-                              s["speedup_execute_running"])):
-            p(f"  speed-up vs serial, {label + ':':<58}{value:5.2f}x (target >= 1.7x: "
-              f"{'met' if value >= 1.7 else 'NOT met'})")
-        serial = s["serial"]
-        fixed = serial["wall_s"] - serial["execute_s"]
-        p(f"  bound of a command that starts its own workers: with the serial command's fixed {fixed:.1f} s (which "
-          f"each worker needs too) and the runs exactly halved by a cluster that starts in no time, end to end "
-          f"would be {serial['wall_s'] / (fixed + serial['execute_s'] / 2):.2f}x")
-        balance = s["serial"]["sum_run_cpu_s"] / max(s["2 workers"]["cpu_per_worker_s"])
-        p(f"  work split: serial run CPU / busiest worker's run CPU = {balance:.2f} (the speed-up bound on 2 free"
-          f" cores, before cluster start-up; not a wall-time measurement)")
+        p("  speed-up vs serial: median of the rounds' ratios [lowest-highest] (the target: >= 1.7x on the runs,")
+        p("  the work a sweep spreads over its workers; end to end adds each command's fixed start-up, see below):")
+        for label, text in (("2 workers", "2 workers (embedded LocalCluster)"),
+                            ("running cluster", "2 workers of auv-cosim cluster (--scheduler)")):
+            for what in ("runs", "end_to_end"):
+                r = s[f"{label}: {what}"]
+                verdict = f" (target >= 1.7x: {'met' if r['median'] >= 1.7 else 'NOT met'})" if what == "runs" else ""
+                p(f"    {text + ', ' + what.replace('_', ' ') + ':':<58}{r['median']:5.2f}x [{r['min']:.2f}-"
+                  f"{r['max']:.2f}]{verdict}")
+        fixed, runs = s["serial_fixed_s"], s["serial_runs_s"]
+        p(f"  end-to-end bound of a command that starts its own workers: with the serial command's fixed {fixed:.1f} s "
+          f"(median; each worker needs it too) and its runs ({runs:.1f} s) exactly halved by a cluster that starts in "
+          f"no time, end to end would be {(fixed + runs) / (fixed + runs / 2):.2f}x")
         p(f"  command: auv-cosim {s['2 workers']['command'].split('cli ', 1)[-1]}")
         p("")
     for part, message in errors.items():
@@ -984,8 +993,8 @@ def main(argv=None) -> int:
     parser.add_argument("--memory-stop-time", type=float, default=3600.0)
     parser.add_argument("--sweep-runs", type=int, default=16)
     parser.add_argument("--sweep-monolithic", action="store_true", help="sweep part on the in-process run")
-    parser.add_argument("--sweep-repeat", type=int, default=3,
-                        help="serial / 2-worker sweeps, alternating; the best of each is kept (default 3)")
+    parser.add_argument("--sweep-repeat", type=int, default=5,
+                        help="rounds of a serial and a 2-worker sweep, per cluster kind (default 5)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
     parser.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--engine", default="cosim", help=argparse.SUPPRESS)
