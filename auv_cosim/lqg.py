@@ -142,7 +142,9 @@ def lqg_ltr_gains(
         If R_c or R_o is not a finite number > 0, (A, B) is not stabilisable,
         (A, C) is not detectable, or a Riccati solution does not stabilise.
     """
-    import control
+    # scipy's Riccati solver, the one control.lqr / control.lqe call without slycot: python-control's import
+    # (with matplotlib, 1-1.7 s) would be most of a controller FMU's instantiation, for two AREs.
+    import scipy.linalg
 
     for name, value in (("R_c", R_c), ("R_o", R_o)):
         if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0.0):
@@ -153,18 +155,17 @@ def lqg_ltr_gains(
     Q_c = C.T @ C
     Q_o = B @ B.T + G @ G.T
     try:
-        K_lqr, P, _ = control.lqr(A, B, Q_c, np.array([[float(R_c)]]))
-        M, S, _ = control.lqe(A, np.eye(A.shape[0]), C, Q_o, np.array([[float(R_o)]]))
-    except Exception as exc:  # python-control raises several types
+        P = scipy.linalg.solve_continuous_are(A, B, Q_c, np.array([[float(R_c)]]))  # Eq. (21)
+        S = scipy.linalg.solve_continuous_are(A.T, C.T, Q_o, np.array([[float(R_o)]]))  # Eq. (23), the dual
+    except (np.linalg.LinAlgError, ValueError) as exc:
         raise ValueError(f"design refused: Riccati equation (21)/(23) has no stabilising solution ({exc})") from None
-    # python-control returns u = -K x; the paper writes beta = K x with K = -R^-1 B'P.
-    K = -np.asarray(K_lqr, dtype=float)
-    M = np.asarray(M, dtype=float)
+    K = -(B.T @ P) / float(R_c)  # the paper's beta = K x, K = -R_c^-1 B^T P
+    M = (S @ C.T) / float(R_o)
     for what, closed in (("A + B K (Eq. 22)", A + B @ K), ("A - M C (Eq. 24)", A - M @ C)):
         worst = float(np.max(np.linalg.eigvals(closed).real))
         if not worst < 0.0:
             raise ValueError(f"design refused: {what} is not stable (largest real part {worst:.4g} 1/s)")
-    return K, M, np.asarray(P, dtype=float), np.asarray(S, dtype=float), Q_o
+    return K, M, P, S, Q_o
 
 
 def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | None = None) -> LqgDesign:

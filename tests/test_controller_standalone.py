@@ -115,3 +115,26 @@ def test_controller_fmu_alone_holds_altitude_over_a_third_party_plant(built_fmus
     assert np.abs(k[t > 40.0]).max() < 0.02
     assert np.abs(beta[t > 40.0]).max() < 0.01
     assert np.abs(k[t > 50.0]).max() < np.abs(k[(t > 10.0) & (t < 20.0)]).max()
+
+
+@pytest.mark.parametrize("kind, imported", [("lqg_ltr", []), ("fw_lqg", ["control", "matplotlib"])])
+def test_controller_fmu_imports_python_control_only_for_the_fw_lqg_design(built_fmus, kind, imported):
+    # A host of the LQG/LTR controller.fmu needs numpy and scipy only: python-control (which imports
+    # matplotlib.pyplot) took 1-1.7 s of every instantiation for two Riccati equations.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = textwrap.dedent(f"""\
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from fmu_helpers import FmuInstance
+        controller = FmuInstance({str(built_fmus["controller"])!r}, "controller", {{"kind": {kind!r}}})
+        controller.fmu.doStep(0.0, 0.05)
+        assert abs(controller.get("beta")[0]) < 1.0
+        controller.close()
+        print(sorted(name for name in ("control", "matplotlib") if name in sys.modules))
+        """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == repr(imported)

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-import scipy.linalg
+import control
 
 from orchestrator.cli import main
 
@@ -21,10 +21,11 @@ def test_design_json_gains_poles_and_margins(capsys):
     A, B, G, C = (np.array(d[k]) for k in ("A", "B", "G", "C"))
     K, M = np.array(d["K"]), np.array(d["M"])
     assert A.shape == (5, 5) and K.shape == (1, 5) and M.shape == (5, 1)
-    P = scipy.linalg.solve_continuous_are(A, B, C.T @ C, np.array([[30.0]]))
-    np.testing.assert_allclose(K, -(B.T @ P) / 30.0, rtol=1e-7, atol=1e-10)
-    S = scipy.linalg.solve_continuous_are(A.T, C.T, B @ B.T + G @ G.T, np.array([[0.1]]))
-    np.testing.assert_allclose(M, S @ C.T / 0.1, rtol=1e-7, atol=1e-10)
+    # python-control's lqr / lqe (u = -K x there), not the design's own Riccati calls
+    np.testing.assert_allclose(K, -np.asarray(control.lqr(A, B, C.T @ C, np.array([[30.0]]))[0]), rtol=1e-7,
+                               atol=1e-10)
+    np.testing.assert_allclose(M, np.asarray(control.lqe(A, np.eye(5), C, B @ B.T + G @ G.T, np.array([[0.1]]))[0]),
+                               rtol=1e-7, atol=1e-10)
     poles = np.array([complex(re, im) for re, im in d["closed_loop_poles"]])
     expected = np.concatenate([np.linalg.eigvals(A + B @ K), np.linalg.eigvals(A - M @ C)])
     assert np.allclose(np.sort_complex(poles), np.sort_complex(expected), atol=1e-7)

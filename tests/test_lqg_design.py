@@ -3,9 +3,9 @@
 import dataclasses
 import math
 
+import control
 import numpy as np
 import pytest
-import scipy.linalg
 import scipy.optimize
 
 from auv_cosim.linear_model import linear_model
@@ -45,11 +45,12 @@ def hamiltonian_riccati(A, B, Q, R):
 def test_gains_match_independent_riccati_solutions(design):
     A, B, G, C = design.model.A, design.model.B, design.model.G, design.model.C
     R_c, R_o = 30.0, 0.1
-    P = scipy.linalg.solve_continuous_are(A, B, C.T @ C, np.array([[R_c]]))
-    np.testing.assert_allclose(design.K, -(B.T @ P) / R_c, rtol=1e-7, atol=1e-10)  # Eq. (22)
+    # First method: python-control's lqr / lqe (u = -K x there, beta = K x here).
+    K_lqr, _P, _ = control.lqr(A, B, C.T @ C, np.array([[R_c]]))
+    np.testing.assert_allclose(design.K, -np.asarray(K_lqr), rtol=1e-7, atol=1e-10)  # Eq. (22)
     Q_o = B @ B.T + G @ G.T
-    S = scipy.linalg.solve_continuous_are(A.T, C.T, Q_o, np.array([[R_o]]))
-    np.testing.assert_allclose(design.M, S @ C.T / R_o, rtol=1e-7, atol=1e-10)  # Eq. (24)
+    M_lqe, _S, _ = control.lqe(A, np.eye(5), C, Q_o, np.array([[R_o]]))
+    np.testing.assert_allclose(design.M, np.asarray(M_lqe), rtol=1e-7, atol=1e-10)  # Eq. (24)
     # Second method: the Hamiltonian eigenvector construction, and both ARE residuals (21), (23).
     np.testing.assert_allclose(design.P, hamiltonian_riccati(A, B, C.T @ C, np.array([[R_c]])), rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(design.S, hamiltonian_riccati(A.T, C.T, Q_o, np.array([[R_o]])), rtol=1e-6, atol=1e-8)
