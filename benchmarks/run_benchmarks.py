@@ -993,8 +993,8 @@ def main(argv=None) -> int:
     parser.add_argument("--memory-stop-time", type=float, default=3600.0)
     parser.add_argument("--sweep-runs", type=int, default=16)
     parser.add_argument("--sweep-monolithic", action="store_true", help="sweep part on the in-process run")
-    parser.add_argument("--sweep-repeat", type=int, default=5,
-                        help="rounds of a serial and a 2-worker sweep, per cluster kind (default 5)")
+    parser.add_argument("--sweep-repeat", type=int, default=7,
+                        help="rounds of a serial and a 2-worker sweep, per cluster kind (default 7)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
     parser.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--engine", default="cosim", help=argparse.SUPPRESS)
