@@ -894,6 +894,9 @@ def print_report(cfg, results: dict, errors: dict) -> None:
             p("targets (speed ratios: wall and CPU; overhead ratios: mean and median per step):")
             for label, first, second, goal in targets:
                 ok = (lambda v: v <= -goal) if goal < 0 else (lambda v: v >= goal)
+                if "EKF" in label:  # python-control's loop has the linear observer: not the same loop
+                    p(f"  {label:<48}{first:7.2f} {'':<8}{second:7.2f}   (not the same loop: printed, not a target)")
+                    continue
                 p(f"  {label:<48}{first:7.2f} {'met' if ok(first) else 'NOT met':<8}{second:7.2f} "
                   f"{'met' if ok(second) else 'NOT met'}")
         p("")
