@@ -67,6 +67,24 @@ def test_run_id_depends_on_what_determines_the_result():
     assert a not in others and len(others) == 4
 
 
+def test_result_table_writes_every_rows_columns_and_reads_them_back(tmp_path):
+    # A failed row has no metrics, a later row a column the first lacks: the table has the union,
+    # missing values null, and a new ResultTable on the file starts from the same rows.
+    path = tmp_path / "t.parquet"
+    table = sweep.ResultTable(path)
+    table.add({"run_id": "a", "status": "failed", "error": "ValueError: R_c", "pid": 7})
+    table.add({"run_id": "b", "status": "ok", "error": "", "pid": 8, "max_abs_altitude_error": 1.5367,
+               "param:plant.seed": 3})
+    table.flush()
+    frame = pd.read_parquet(path)
+    assert list(frame.columns) == ["run_id", "status", "error", "pid", "max_abs_altitude_error", "param:plant.seed"]
+    assert frame["run_id"].tolist() == ["a", "b"] and frame["pid"].tolist() == [7, 8]
+    assert np.isnan(frame["max_abs_altitude_error"].iloc[0]) and frame["max_abs_altitude_error"].iloc[1] == 1.5367
+    again = sweep.ResultTable(path)
+    assert again.done_ids() == {"a", "b"} and again.done_ids(retry_failed=True) == {"b"}
+    assert again.rows[1]["param:plant.seed"] == 3 and again.rows[0]["param:plant.seed"] is None
+
+
 @pytest.mark.slow
 def test_small_sweep_on_local_cluster_resumes_and_records_failure(tmp_path):
     table_path = tmp_path / "sweep.parquet"
