@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -76,30 +77,57 @@ class FrequencyWeights:
         )  # fmt: skip
 
 
-def lead_lag(k: float, a: float, b: float):
-    """F(s) = k (1 + s/a) / (1 + s/b) as a ``control.StateSpace``.
+class Filter(NamedTuple):
+    """A SISO filter's state-space matrices (A, B, C, D) as numpy arrays; ``control.ss(*f)`` for python-control.
+
+    The design and the runtime need only the matrices, so a controller FMU host
+    needs no python-control (docs/fmus.md); the analysis builds
+    ``control.StateSpace`` objects from them.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+
+    @property
+    def nstates(self) -> int:
+        return int(self.A.shape[0])
+
+
+def lead_lag(k: float, a: float, b: float) -> Filter:
+    """F(s) = k (1 + s/a) / (1 + s/b) as a :class:`Filter`.
 
     One state (A = -b, B = 1, C = k (b/a)(a - b), D = k b/a) when a != b; a
     static gain k with no state when a == b (the filter would be 1 anyway).
     """
-    import control
-
     for name, value in (("k", k), ("a", a), ("b", b)):
         if not (math.isfinite(value) and value > 0.0):
             raise ValueError(f"lead-lag parameter {name}={value!r} must be > 0")
     if a == b:
-        return control.ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[k]])
-    return control.ss([[-b]], [[1.0]], [[k * (b / a) * (a - b)]], [[k * b / a]])
+        return Filter(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[float(k)]]))
+    k, a, b = float(k), float(a), float(b)
+    return Filter(np.array([[-b]]), np.array([[1.0]]), np.array([[k * (b / a) * (a - b)]]), np.array([[k * b / a]]))
 
 
-def weight_filters(weights: FrequencyWeights):
-    """(F1, F3 = F2^{-1} F1) as ``control.StateSpace`` (F2^{-1} = lead_lag(1/k2, b2, a2))."""
-    import control
+def series(first: Filter, second: Filter) -> Filter:
+    """``second`` after ``first`` (y = second(first(u))), state (x_first, x_second): ``control.series``'s realisation.
 
+    A = [[A1, 0], [B2 C1, A2]], B = [B1; B2 D1], C = [D2 C1, C2], D = D2 D1.
+    """
+    n1, n2 = first.nstates, second.nstates
+    A = np.block([[first.A, np.zeros((n1, n2))], [second.B @ first.C, second.A]])
+    B = np.vstack([first.B, second.B @ first.D])
+    C = np.hstack([second.D @ first.C, second.C])
+    return Filter(A, B, C, second.D @ first.D)
+
+
+def weight_filters(weights: FrequencyWeights) -> tuple[Filter, Filter]:
+    """(F1, F3 = F2^{-1} F1) (F2^{-1} = lead_lag(1/k2, b2, a2))."""
     weights.validate()
     f1 = lead_lag(weights.fw_k1, weights.fw_a1, weights.fw_b1)
     f2_inv = lead_lag(1.0 / weights.fw_k2, weights.fw_b2, weights.fw_a2)
-    return f1, control.series(f1, f2_inv)
+    return f1, series(f1, f2_inv)
 
 
 @dataclass(frozen=True)
@@ -112,8 +140,8 @@ class FwLqgDesign:
     model: LinearModel  #: the 5-state design model P (with hydro_scale)
     params: DesignParams
     weights: FrequencyWeights
-    F1: object  #: control.StateSpace of F1
-    F3: object  #: control.StateSpace of F3 = F2^{-1} F1
+    F1: Filter  #: F1 (``control.ss(*F1)`` for python-control)
+    F3: Filter  #: F3 = F2^{-1} F1
     A_bar: np.ndarray
     B_bar: np.ndarray  #: input u_bar
     G_bar: np.ndarray  #: disturbance xi
@@ -125,11 +153,11 @@ class FwLqgDesign:
 
     @property
     def n3(self) -> int:
-        return int(np.asarray(self.F3.A).shape[0])
+        return self.F3.nstates
 
     @property
     def n1(self) -> int:
-        return int(np.asarray(self.F1.A).shape[0])
+        return self.F1.nstates
 
     def weighted_controller(self):
         """C_bar, from y to u_bar (Eqs. 19-20 on the augmented model)."""
@@ -146,7 +174,7 @@ class FwLqgDesign:
         """
         import control
 
-        A3, B3, C3, D3 = (np.asarray(m, dtype=float) for m in (self.F3.A, self.F3.B, self.F3.C, self.F3.D))
+        A3, B3, C3, D3 = self.F3
         A, B, C, K, M = self.A_bar, self.B_bar, self.C_bar, self.K_bar, self.M_bar
         n, n3 = A.shape[0], self.n3
         a = np.block([[A + B @ K - M @ C, np.zeros((n, n3))], [B3 @ K, A3]])
@@ -165,10 +193,10 @@ class FwLqgDesign:
         return loop_margins(self.plant() if plant is None else plant, self.controller(), omega)
 
 
-def augmented_model(model: LinearModel, f1, f3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def augmented_model(model: LinearModel, f1: Filter, f3: Filter) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A_bar, B_bar, G_bar, C_bar) for x_bar = (x3, x, x1), see the module docstring."""
-    A3, B3, C3, D3 = (np.asarray(m, dtype=float) for m in (f3.A, f3.B, f3.C, f3.D))
-    A1, B1, C1, D1 = (np.asarray(m, dtype=float) for m in (f1.A, f1.B, f1.C, f1.D))
+    A3, B3, C3, D3 = f3
+    A1, B1, C1, D1 = f1
     A, B, G, C = model.A, model.B, model.G, model.C
     n3, n, n1 = A3.shape[0], A.shape[0], A1.shape[0]
     A_bar = np.block(
@@ -237,10 +265,10 @@ class FwLqgController:
         self._k = design.K_bar.ravel().copy()
         self._c_out = design.C_bar.ravel().copy()
         f3 = design.F3
-        self._a3 = np.asarray(f3.A, dtype=float)
-        self._b3 = np.asarray(f3.B, dtype=float)
-        self._c3 = np.asarray(f3.C, dtype=float).ravel()
-        self._d3 = float(np.asarray(f3.D)[0, 0])
+        self._a3 = f3.A
+        self._b3 = f3.B
+        self._c3 = f3.C.ravel()
+        self._d3 = float(f3.D[0, 0])
         self._steps: dict[float, tuple[SampledFilter, np.ndarray, np.ndarray]] = {}
         self.x_hat = np.zeros(design.A_bar.shape[0])
         self.x3 = np.zeros(self._a3.shape[0])

@@ -40,7 +40,7 @@ FMU_SCRIPTS = {
 }
 
 #: What the bundled code imports at run time (a host must provide these).
-REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10", "control>=0.10.1")
+REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
 
 #: Model options given to pythonfmu (the adapter saves the whole hidden state, see auv_fmu_adapter).
 MODEL_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}

@@ -117,9 +117,9 @@ def test_controller_fmu_alone_holds_altitude_over_a_third_party_plant(built_fmus
     assert np.abs(k[t > 50.0]).max() < np.abs(k[(t > 10.0) & (t < 20.0)]).max()
 
 
-@pytest.mark.parametrize("kind, imported", [("lqg_ltr", []), ("fw_lqg", ["control", "matplotlib"])])
-def test_controller_fmu_imports_python_control_only_for_the_fw_lqg_design(built_fmus, kind, imported):
-    # A host of the LQG/LTR controller.fmu needs numpy and scipy only: python-control (which imports
+@pytest.mark.parametrize("kind", ["lqg_ltr", "fw_lqg"])
+def test_controller_fmu_needs_neither_python_control_nor_matplotlib(built_fmus, kind):
+    # A host of controller.fmu needs numpy and scipy only: python-control (which imports
     # matplotlib.pyplot) took 1-1.7 s of every instantiation for two Riccati equations.
     import subprocess
     import sys
@@ -137,4 +137,4 @@ def test_controller_fmu_imports_python_control_only_for_the_fw_lqg_design(built_
         """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == repr(imported)
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

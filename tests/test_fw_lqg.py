@@ -5,7 +5,7 @@ import pytest
 import scipy.optimize
 
 from auv_cosim.estimation import StateEstimator
-from auv_cosim.fwlqg import FrequencyWeights, FwLqgController, fw_lqg_design, lead_lag, weight_filters
+from auv_cosim.fwlqg import FrequencyWeights, FwLqgController, fw_lqg_design, lead_lag, series, weight_filters
 from auv_cosim.lqg import DesignParams, lqg_ltr_design
 from auv_cosim.vehicle import VehicleParams
 
@@ -52,6 +52,21 @@ def test_weight_filters_are_f1_and_f2_inverse_times_f1():
         fw_lqg_design(weights=FrequencyWeights(fw_b2=-1.0))
 
 
+def test_series_is_control_series_matrix_for_matrix():
+    # The design builds F3 = F2^-1 F1 without python-control; its realisation must be control.series's.
+    import control
+
+    first, second = lead_lag(2.0, 1.0, 0.05), lead_lag(1.5, 3.0, 0.2)
+    ours = series(first, second)
+    theirs = control.series(control.ss(*first), control.ss(*second))
+    for mine, reference in zip(ours, (theirs.A, theirs.B, theirs.C, theirs.D)):
+        np.testing.assert_array_equal(mine, np.asarray(reference))
+    np.testing.assert_allclose(response(ours), lead_lag_formula(2.0, 1.0, 0.05) * lead_lag_formula(1.5, 3.0, 0.2),
+                               rtol=1e-12)
+    static = lead_lag(0.7, 3.0, 3.0)  # no state
+    assert series(static, second).nstates == 1 and series(static, static).D[0, 0] == pytest.approx(0.49, rel=1e-15)
+
+
 def test_augmented_model_realises_p_f3_and_f1_h(fw):
     """The reading of Eq. (36): u_bar -> y is P F3 and xi -> y is H F1 (F1 on xi before the model)."""
     import control
@@ -73,7 +88,8 @@ def test_controller_is_f3_times_c_bar_eq_38(fw):
 
     c_fw = response(fw.controller())
     np.testing.assert_allclose(c_fw, response(fw.weighted_controller()) * response(fw.F3), rtol=1e-8)
-    np.testing.assert_allclose(c_fw, response(control.series(fw.weighted_controller(), fw.F3)), rtol=1e-8)
+    np.testing.assert_allclose(c_fw, response(control.series(fw.weighted_controller(), control.ss(*fw.F3))),
+                               rtol=1e-8)
     assert fw.controller().nstates == fw.A_bar.shape[0] + fw.n3 == 5 + 2 * 2 + 1
 
 

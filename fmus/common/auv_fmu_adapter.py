@@ -409,7 +409,7 @@ class ComponentSlave(Fmi2Slave):
         except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
             self.model = None
             self.failure = (f"{self.instance_name}: cannot build the {self.component}: {exc} "
-                            "(the Python that runs this FMU needs numpy, scipy and control)")
+                            "(the Python that runs this FMU needs numpy and scipy)")
             self._error(self.failure)
         except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
             self.model = None
