@@ -50,6 +50,33 @@ def test_bundle_is_imported_from_a_copy_named_by_its_digest(adapter, built_fmus,
         sys.modules.update(saved)
 
 
+def test_a_new_copy_removes_the_copies_unused_for_the_lifetime(adapter, built_fmus, tmp_path, monkeypatch):
+    import os
+    import time
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(adapter.CACHE_VARIABLE, str(cache))
+    library = cache / "library"
+    resources = extracted_bundle(built_fmus["plant"], tmp_path / "plant")
+    digest = (resources / adapter.LIBRARY_DIGEST_FILE).read_text().strip()
+    long_ago = time.time() - adapter.UNUSED_COPY_LIFETIME_S - 3600.0
+    for name in ("old_copy", ".abandoned-staging", "recent_copy"):
+        (library / name / "auv_cosim").mkdir(parents=True)
+    for name in ("old_copy", ".abandoned-staging"):
+        os.utime(library / name, (long_ago, long_ago))
+    # the current bundle's copy, untouched for as long but looked up again: the lookup touches it
+    shutil.copytree(resources / "auv_cosim", library / digest / "auv_cosim")
+    os.utime(library / digest, (long_ago, long_ago))
+    assert adapter._stable_copy(resources / "auv_cosim", digest) == library / digest / "auv_cosim"
+    assert (library / digest).stat().st_mtime > long_ago + 3000.0
+    assert {p.name for p in library.iterdir()} == {"old_copy", ".abandoned-staging", "recent_copy",
+                                                   digest}  # a lookup removes nothing
+    # a new bundle's first copy removes what was untouched for the lifetime, and nothing else
+    copy = adapter._stable_copy(resources / "auv_cosim", "f" * 64)
+    assert copy == library / ("f" * 64) / "auv_cosim" and (copy / "__init__.py").is_file()
+    assert {p.name for p in library.iterdir()} == {"recent_copy", digest, "f" * 64}
+
+
 def test_a_copy_edited_by_hand_is_not_used(adapter, built_fmus, tmp_path, monkeypatch):
     monkeypatch.setenv(adapter.CACHE_VARIABLE, str(tmp_path / "cache"))
     resources = extracted_bundle(built_fmus["plant"], tmp_path / "plant")

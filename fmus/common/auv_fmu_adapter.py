@@ -100,6 +100,10 @@ def load_library(resources):
 CACHE_VARIABLE = "AUV_COSIM_CACHE_DIR"
 
 
+#: A library copy not used for this long is removed when a new copy is made (s): 30 days.
+UNUSED_COPY_LIFETIME_S = 30 * 24 * 3600.0
+
+
 def _stable_copy(package_dir: Path, digest: str) -> Path | None:
     """A copy of the bundled package at a path that depends on its digest only, or None if none can be made.
 
@@ -109,7 +113,11 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
     them again in every process (about 1 s per FMU process).  The copy lives
     in ``$AUV_COSIM_CACHE_DIR`` (default ``~/.cache/auv-cosim``), under
     ``library/<digest>/auv_cosim``, written once to a temporary directory and
-    renamed into place, so concurrent processes never see half a copy.
+    renamed into place, so concurrent processes never see half a copy.  Each
+    use touches ``library/<digest>``; making a new copy removes the copies
+    (and abandoned temporary directories) untouched for
+    :data:`UNUSED_COPY_LIFETIME_S`, so rebuilding the FMUs does not grow the
+    cache by one copy (about 1 MB with its compiled kernels) per build forever.
     """
     import os
     import shutil
@@ -120,9 +128,16 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
     target = Path(root) / "library" / digest
     if (target / "auv_cosim" / "__init__.py").is_file():
         # checked against its name (about 1 ms): a copy edited by hand is not used
-        return target / "auv_cosim" if library_digest(target / "auv_cosim") == digest else None
+        if library_digest(target / "auv_cosim") != digest:
+            return None
+        try:
+            os.utime(target)
+        except OSError:  # a read-only cache is used as it is
+            pass
+        return target / "auv_cosim"
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
+        _remove_unused_copies(target.parent)
         staging = Path(tempfile.mkdtemp(prefix=f".{digest[:16]}-", dir=target.parent))
         shutil.copytree(package_dir, staging / "auv_cosim", ignore=shutil.ignore_patterns("__pycache__"))
         try:
@@ -132,6 +147,24 @@ def _stable_copy(package_dir: Path, digest: str) -> Path | None:
         return target / "auv_cosim" if (target / "auv_cosim" / "__init__.py").is_file() else None
     except OSError:  # read-only home, full disk: import in place (compiles in each process)
         return None
+
+
+def _remove_unused_copies(library: Path) -> None:
+    """Remove the entries of ``library`` (copies and temporary directories) untouched for the copy lifetime."""
+    import os
+    import shutil
+    import time
+
+    oldest = time.time() - UNUSED_COPY_LIFETIME_S
+    for entry in library.iterdir():
+        try:
+            if entry.is_dir() and entry.stat().st_mtime < oldest:
+                # renamed first, so a process looking the copy up sees it whole or not at all
+                doomed = entry.with_name(f".removing-{entry.name}-{os.getpid()}")
+                os.rename(entry, doomed)
+                shutil.rmtree(doomed, ignore_errors=True)
+        except OSError:  # another process removed or renamed it first
+            continue
 
 
 def tuple_getter(keys):
