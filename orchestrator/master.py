@@ -340,7 +340,7 @@ def _set_values(fmu, variables: dict, values: dict) -> None:
 
 
 class ExtractedFmus:
-    """FMUs unzipped once and reused by later runs of this process (a sweep's runs on one worker).
+    """FMUs (and SSPs) unzipped once and reused by later runs of this process (a sweep's runs on one worker).
 
     Keyed by (path, mtime, size): a rebuilt FMU is unzipped again.  Unzipping
     the three FMUs was 0.13 s of a 0.5 s run; one directory per FMU also means
@@ -362,18 +362,30 @@ class ExtractedFmus:
         """(model description, unzip directory) of the FMU at ``path``."""
         from fmpy import extract, read_model_description
 
+        def unzip(path, directory):
+            return read_model_description(path, validate=False), extract(path, unzipdir=directory)
+
+        return self._extracted(path, "fmu", unzip, lambda entry: entry[1])
+
+    def ssp(self, path: str) -> str:
+        """The SSD's directory of the SSP at ``path``, unzipped once (``path`` itself if it is a directory)."""
+        if os.path.isdir(path):
+            return path
+        return self._extracted(path, "ssp", open_ssp, lambda directory: directory)
+
+    def _extracted(self, path: str, kind: str, unzip, directory_of):
+        """``unzip(path, directory)``'s result for the file at ``path``, made once per (path, mtime, size)."""
         stat = os.stat(path)
-        key = (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
+        key = (kind, os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
         entry = self._entries.get(key)
-        if entry is None or not os.path.isdir(entry[1]):
+        if entry is None or not os.path.isdir(directory_of(entry)):
             if self._root is None:
                 import atexit
                 import shutil
 
                 self._root = tempfile.mkdtemp(prefix="auv_cosim_fmus_")
                 atexit.register(shutil.rmtree, self._root, True)
-            description = read_model_description(path, validate=False)
-            entry = (description, extract(path, unzipdir=os.path.join(self._root, f"fmu_{len(self._entries)}")))
+            entry = unzip(path, os.path.join(self._root, f"{kind}_{len(self._entries)}"))
             self._entries[key] = entry
         return entry
 

@@ -17,7 +17,6 @@ unless the design sets ``estimator.X`` itself.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import functools
 import gc
@@ -26,9 +25,7 @@ import itertools
 import json
 import math
 import os
-import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -316,32 +313,16 @@ def simulate(spec: RunSpec) -> dict:
     return {name: np.asarray(column) for name, column in result.items()}
 
 
-#: Per worker process: SSP archive (path, mtime, size) -> its extracted directory, so the runs of
-#: a sweep on one worker unpack the archive once (run_ssp takes an extracted directory too).
-_EXTRACTED_SSP: dict = {}
-
-
 @functools.cache
 def _extracted_fmus():
-    """Per worker process: the one ExtractedFmus its runs share (unzipped once, libraries kept loaded)."""
+    """Per worker process: the one ExtractedFmus its runs share (SSP and FMUs unzipped once, libraries kept loaded)."""
     from .master import ExtractedFmus
 
     return ExtractedFmus(keep_loaded=True)
 
 
 def _ssp_directory(ssp_path: str) -> str:
-    if os.path.isdir(ssp_path):
-        return ssp_path
-    from .ssp_files import open_ssp
-
-    stat = os.stat(ssp_path)
-    key = (os.path.abspath(ssp_path), stat.st_mtime_ns, stat.st_size)
-    directory = _EXTRACTED_SSP.get(key)
-    if directory is None or not os.path.isdir(directory):
-        directory = open_ssp(ssp_path, tempfile.mkdtemp(prefix="auv_sweep_ssp_"))
-        atexit.register(shutil.rmtree, directory, True)
-        _EXTRACTED_SSP[key] = directory
-    return directory
+    return _extracted_fmus().ssp(ssp_path)
 
 
 def run_one(spec: RunSpec) -> dict:

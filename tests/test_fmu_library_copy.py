@@ -134,3 +134,22 @@ def test_sweep_runs_reuse_the_unzipped_fmus_with_the_same_results(packed_ssp, tm
         archive.writestr("documentation/extra.txt", "rebuilt")
     extracted.get(str(fmu))
     assert len(extracted._entries) == 4
+
+
+def test_an_ssp_archive_is_unzipped_once_per_version(packed_ssp, tmp_path):
+    import os
+
+    from orchestrator.master import ExtractedFmus
+
+    archive = tmp_path / "system.ssp"
+    shutil.copyfile(packed_ssp, archive)
+    extracted = ExtractedFmus()
+    directory = extracted.ssp(str(archive))
+    assert (Path(directory) / "SystemStructure.ssd").is_file()
+    assert extracted.ssp(str(archive)) == directory  # the second run of a sweep worker: no unzip
+    assert extracted.ssp(directory) == directory  # a directory is used as it is
+    with zipfile.ZipFile(archive, "a") as zf:  # rebuilt: new size and mtime
+        zf.writestr("resources/extra.txt", "rebuilt")
+    os.utime(archive, None)
+    again = extracted.ssp(str(archive))
+    assert again != directory and (Path(again) / "resources" / "extra.txt").read_text() == "rebuilt"
