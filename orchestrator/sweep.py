@@ -482,7 +482,7 @@ def warm_up(spec: RunSpec) -> None:
     Imports for the monolithic run; for the co-simulation a one-step run of
     the SSP, which also loads the FMUs' bundled library and unpacks the SSP.
     """
-    import auv_cosim.closed_loop  # noqa: F401 - scipy, python-control and the designs' modules
+    import auv_cosim.closed_loop  # noqa: F401 - scipy and the designs' modules
     import auv_cosim.metrics  # noqa: F401
 
     if not spec.monolithic:
@@ -607,11 +607,12 @@ def worker_start_method() -> str:
     """How the embedded LocalCluster starts its workers by default: ``fork`` on Linux, else Dask's setting.
 
     Dask's default, ``spawn``, starts each worker as a new interpreter that
-    imports distributed, numpy, scipy, python-control and fmpy again and loads
-    the FMUs and their compiled kernels: 2.4-4 s before the first run on two
-    cores, longer than a 16-run sweep's runs.  Forked from this process after
-    :func:`warm_up`, a worker has all of that and the cluster starts in about
-    0.2 s (docs/benchmarks.md).  macOS and Windows cannot fork safely, so
+    imports distributed, numpy, scipy and fmpy again and loads
+    the FMUs and their compiled kernels: a 16-run sweep's start-up is
+    2.2-2.3 s that way against 1.6 s forked, on two cores (2.4-4 s for the
+    cluster alone while the designs imported python-control).  Forked from
+    this process after :func:`warm_up`, a worker has all of that and the
+    cluster starts in about 0.2 s (docs/benchmarks.md).  macOS and Windows cannot fork safely, so
     there Dask's ``distributed.worker.multiprocessing-method`` holds;
     ``auv-cosim sweep --worker-start`` chooses explicitly.
     """
