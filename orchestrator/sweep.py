@@ -308,7 +308,7 @@ def simulate(spec: RunSpec) -> dict:
     # scenario cannot leak into a run of another base scenario: the FMUs get
     # exactly the values the monolithic run builds its components from.
     start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
-    result = run_ssp(_ssp_directory(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time,
+    result = run_ssp(_extracted_fmus().ssp(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time,
                      step_size=spec.step, progress=False, extracted=_extracted_fmus())
     return {name: np.asarray(column) for name, column in result.items()}
 
@@ -319,10 +319,6 @@ def _extracted_fmus():
     from .master import ExtractedFmus
 
     return ExtractedFmus(keep_loaded=True)
-
-
-def _ssp_directory(ssp_path: str) -> str:
-    return _extracted_fmus().ssp(ssp_path)
 
 
 def run_one(spec: RunSpec) -> dict:
@@ -489,7 +485,7 @@ def warm_up(spec: RunSpec) -> None:
         from .master import run_ssp
 
         try:  # with the FMUs unpacked once for the runs to come (and their compiled kernels loaded)
-            run_ssp(_ssp_directory(spec.ssp_path), stop_time=spec.step, step_size=spec.step, progress=False,
+            run_ssp(_extracted_fmus().ssp(spec.ssp_path), stop_time=spec.step, step_size=spec.step, progress=False,
                     extracted=_extracted_fmus())
         except Exception:  # noqa: BLE001 - a broken SSP shows up in the runs' rows, with their errors
             pass
@@ -612,9 +608,10 @@ def worker_start_method() -> str:
     2.2-2.3 s that way against 1.6 s forked, on two cores (2.4-4 s for the
     cluster alone while the designs imported python-control).  Forked from
     this process after :func:`warm_up`, a worker has all of that and the
-    cluster starts in about 0.2 s (docs/benchmarks.md).  macOS and Windows cannot fork safely, so
-    there Dask's ``distributed.worker.multiprocessing-method`` holds;
-    ``auv-cosim sweep --worker-start`` chooses explicitly.
+    cluster starts in about 0.2 s (docs/benchmarks.md).  macOS and Windows
+    cannot fork safely, so there Dask's
+    ``distributed.worker.multiprocessing-method`` holds; ``auv-cosim sweep
+    --worker-start`` chooses explicitly.
     """
     import dask
 

@@ -332,8 +332,8 @@ class ComponentSlave(Fmi2Slave):
         self._real_readers, self._real_writers = {}, {}
         self._real_getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
         self._real_setters = {vr: v.setter for vr, v in self.vars.items() if isinstance(v, Real) and v.setter}
-        inputs, outputs = [name for name, *_ in self.inputs], [name for name, *_ in self.outputs]
-        self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in inputs}
+        outputs = [name for name, *_ in self.outputs]
+        self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in self._input_names}
         self._output_indices = {vr: outputs.index(v.name) for vr, v in self.vars.items() if v.name in outputs}
 
     def _real_reader(self, vrs: tuple):

@@ -6,9 +6,10 @@ Example::
     auv-cosim sweep --scheduler tcp://127.0.0.1:40123 --scenario fig07 --monte-carlo 16 ...
 
 A sweep with ``--workers N`` starts and stops its own cluster, and every
-fresh process pays the imports and the first loading of the FMUs (about 3 s
-on 2 cores, docs/benchmarks.md); a cluster kept up pays them once, so each
-later sweep costs its runs and the command's own start.
+fresh process pays the imports, the first loading of the FMUs and Dask's
+start (1.5 s of a 16-run sweep on 2 cores, docs/benchmarks.md); a cluster
+kept up pays them once, so each later sweep costs its runs and the
+command's own start.
 """
 
 from __future__ import annotations
