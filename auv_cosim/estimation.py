@@ -38,7 +38,7 @@ import numpy as np
 
 from ._jit import jit
 from .linear_model import LinearModel, heave_pitch_inertia
-from .vehicle import VehicleParams, _wing_input_terms, _wing_kernel
+from .vehicle import VehicleParams, _wing_input_terms, _wing_kernel, _wing_kernel_dw
 
 ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
 
@@ -190,17 +190,14 @@ def _propagate_estimate(c: tuple, x: tuple, wing: tuple, h: float, substeps: int
 
 @jit
 def estimator_jacobian(c: tuple, wing: tuple, w: float, th: float) -> np.ndarray:
-    """df/dx of Eqs. (26)-(27) at heave speed ``w`` and pitch ``th``: analytic except the wing term in w.
+    """df/dx of Eqs. (26)-(27) at heave speed ``w`` and pitch ``th``, analytic.
 
-    The wing's dependence on w (through the incidence, Eq. 4) is a central
-    difference with step 1e-6 max(1, |w|).  ``c``, ``wing``: as for
+    The wing's dependence on w (through the incidence, Eq. 4) is
+    :func:`~auv_cosim.vehicle._wing_kernel_dw`.  ``c``, ``wing``: as for
     :func:`estimator_rates`.
     """
     a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f = c
-    dw = 1e-6 * max(1.0, abs(w))
-    _xp, zp, mp = _wing_kernel(wing, u0, w + dw)
-    _xm, zm, mm = _wing_kernel(wing, u0, w - dw)
-    dz, dm = (zp - zm) / (2 * dw), (mp - mm) / (2 * dw)
+    dz, dm = _wing_kernel_dw(wing, u0, w)
     jac = np.zeros((5, 5))
     jac[0, 0] = a00 + (m00 * dz + m01 * dm)
     jac[0, 1] = a01

@@ -220,6 +220,45 @@ def _wing_kernel(terms: tuple, u: float, w: float) -> tuple[float, float, float]
     return x_w, z_w, m_w
 
 
+@jit
+def _wing_kernel_dw(terms: tuple, u: float, w: float) -> tuple[float, float]:
+    """d/dw of (Z_w, M_w) of :func:`_wing_kernel` at (u, w), analytically (N/(m/s), N.m/(m/s)).
+
+    d alpha / dw = |u| / V^2 (Eq. 4), then the chain rule through the lift, the
+    cross-flow and induced-drag terms and q_d = 0.5 rho S_w V^2 (d q_d / dw =
+    rho S_w w).  Zero where V = 0 (the kernel is zero there).  The EKF's
+    Jacobian uses it: a central difference would turn the last bit of w into
+    1e-10 relative of the derivative.
+    """
+    v2 = u * u + w * w
+    if v2 == 0.0:
+        return 0.0, 0.0
+    beta, sb, cb, c_zow, c_xow, c_cross, cross_abs, induced, half_rho_s, lever_z, lever_x, printed = terms
+    alpha = math.asin(w / math.sqrt(v2)) + beta
+    d_alpha = abs(u) / v2
+    lift = c_zow * alpha
+    d_lift = c_zow * d_alpha
+    if cross_abs != 0.0:
+        cross, d_cross = abs(alpha) * alpha, 2.0 * abs(alpha) * d_alpha
+    else:
+        cross, d_cross = alpha * alpha, 2.0 * alpha * d_alpha
+    c_zsw = -(lift + c_cross * cross)
+    d_c_zsw = -(d_lift + c_cross * d_cross)
+    c_xsw = -(c_xow + induced * lift * lift)
+    d_c_xsw = -(2.0 * induced * lift * d_lift)
+    dyn = half_rho_s * v2
+    d_dyn = 2.0 * half_rho_s * w
+    x_w = dyn * (c_zsw * sb + c_xsw * cb)
+    z_w = dyn * (c_zsw * cb - c_xsw * sb)
+    d_x_w = d_dyn * (c_zsw * sb + c_xsw * cb) + dyn * (d_c_zsw * sb + d_c_xsw * cb)
+    d_z_w = d_dyn * (c_zsw * cb - c_xsw * sb) + dyn * (d_c_zsw * cb - d_c_xsw * sb)
+    d_m_w = -d_z_w * lever_z + d_x_w * lever_x
+    if printed != 0.0:
+        m_w = -z_w * lever_z + x_w * lever_x
+        d_m_w = d_m_w * dyn + m_w * d_dyn
+    return d_z_w, d_m_w
+
+
 def wing_force(p: VehicleParams, u: float, w: float, beta: float) -> tuple[float, float, float]:
     """Wing force and moment U_cw of Eq. (6): (X_w [N], Z_w [N], M_w [N.m]).
 

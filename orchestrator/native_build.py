@@ -1,0 +1,447 @@
+"""Build the native C FMUs (used by ``auv-cosim build``): no Python inside, FMI 2.0 and FMI 3.0.
+
+``build/native/controller.fmu`` (FMI 2.0 co-simulation) and
+``build/native/controller_fmi3.fmu`` (FMI 3.0 co-simulation) are compiled from
+
+* the shared FMI layer and kernels, ``fmus/common/native/`` (``fmi2Functions.c``,
+  ``fmi3Functions.c``, ``model_common.c`` over ``model.h``; ``linalg.c``,
+  ``auv_vehicle.c``, ``auv_design.c``, ``auv_estimator.c``);
+* the FMU's own ``fmus/<component>/native/config.h`` and ``model.c``;
+* ``variables.h``, written here from the library's schema
+  (:data:`auv_cosim.parameters.SCHEMAS`) and the pythonfmu FMU's inputs and
+  outputs, so that the two builds have the same variables, value references,
+  units and start values by construction.
+
+Each archive carries its sources (FMI 2.0 ``<SourceFiles>``, FMI 3.0
+``sources/buildDescription.xml``) so that any tool can rebuild it, the
+linux64 binary built with ``$CC`` (default ``gcc``), and a win64 binary when
+the mingw-w64 cross compiler ``x86_64-w64-mingw32-gcc`` is on the PATH
+(Debian package ``gcc-mingw-w64-x86-64``).  The build is deterministic: the
+same sources give the same instantiation token and the same archive bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+COMMON_DIR = REPO_ROOT / "fmus" / "common" / "native"
+NATIVE_COMPONENTS = ("controller",)
+
+#: The shared sources every native FMU compiles (besides the FMI layer of its version and its own model.c).
+COMMON_SOURCES = ("model_common.c", "linalg.c", "auv_vehicle.c", "auv_design.c", "auv_estimator.c")
+COMMON_HEADERS = ("model.h", "linalg.h", "auv_vehicle.h", "auv_design.h", "auv_estimator.h")
+FMI_LAYER = {2: "fmi2Functions.c", 3: "fmi3Functions.c"}
+
+#: C99, every warning an error, no contraction of a*b+c into an FMA (the Python reference rounds each
+#: operation), only the fmi functions exported.
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
+          "-pedantic")
+MINGW = "x86_64-w64-mingw32-gcc"
+
+#: modelIdentifier (and so the binary's name) of each native FMU, distinct from the pythonfmu build's.
+MODEL_IDENTIFIERS = {"controller": "auv_controller"}
+#: modelName, as the pythonfmu build's (its slave class).
+MODEL_NAMES = {"controller": "AuvController"}
+#: Longest String parameter + 1 (byte capacity of each String in the FMU's state).
+STRING_CAPACITY = {"controller": 64}
+STATUS_VARIABLE = ("fmi_status", "status of the last call: 0 ok, 3 error (set with the fmi2Error/fmi3Error it "
+                   "goes with)")
+DEFAULT_EXPERIMENT = (0.0, 100.0, 0.05)
+
+
+class NativeBuildError(RuntimeError):
+    """The C compiler failed or is missing (the message names the command and its output)."""
+
+
+@dataclass(frozen=True)
+class NativeVariable:
+    """One FMI variable of a native FMU, in value-reference order."""
+
+    name: str
+    value_reference: int
+    type: str  #: Float64, Int32 or String
+    causality: str  #: parameter, input, output, local
+    variability: str  #: fixed, continuous, discrete
+    start: object  #: None for calculated outputs and locals without start
+    unit: str
+    description: str
+
+
+def _interface(component: str):
+    """(inputs, outputs) of the pythonfmu FMU's slave class: ``(name, unit, description, start)`` tuples."""
+    from orchestrator.fmu_build import FMU_SCRIPTS, FMU_SOURCES
+
+    common = str(FMU_SOURCES / "common")
+    added = common not in sys.path
+    if added:
+        sys.path.insert(0, common)
+    try:
+        name = f"_auv_native_interface_{component}"
+        spec = importlib.util.spec_from_file_location(name, FMU_SCRIPTS[component])
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        from auv_fmu_adapter import ComponentSlave
+
+        classes = [c for c in vars(module).values()
+                   if isinstance(c, type) and issubclass(c, ComponentSlave) and c is not ComponentSlave]
+        return classes[0].inputs, classes[0].outputs
+    finally:
+        if added:
+            sys.path.remove(common)
+
+
+def native_variables(component: str) -> list[NativeVariable]:
+    """The variables of the native ``component`` FMU: the status local, the schema's parameters, inputs, outputs.
+
+    The same names, order (so value references), units, descriptions and
+    start values as the pythonfmu FMU; outputs are ``initial="calculated"``
+    (their values follow from the parameters), so they carry no start.
+    """
+    from auv_cosim.parameters import SCHEMAS
+
+    types = {float: "Float64", int: "Int32", str: "String"}
+    variables = [NativeVariable(STATUS_VARIABLE[0], 0, "Int32", "local", "discrete", 0, "", STATUS_VARIABLE[1])]
+    for name, typ, default, unit, description in SCHEMAS[component]:
+        variables.append(NativeVariable(name, len(variables), types[typ], "parameter", "fixed", default,
+                                        (unit or "1") if typ is float else "", description))
+    inputs, outputs = _interface(component)
+    for name, unit, description, start in inputs:
+        variables.append(NativeVariable(name, len(variables), "Float64", "input", "continuous", float(start),
+                                        unit or "1", description))
+    for name, unit, description, _start in outputs:
+        variables.append(NativeVariable(name, len(variables), "Float64", "output", "continuous", None,
+                                        unit or "1", description))
+    return variables
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_value(variable: NativeVariable) -> str:
+    if variable.type == "String":
+        return _c_string(str(variable.start or ""))
+    if variable.type == "Int32":
+        return str(int(variable.start or 0))
+    value = float(variable.start or 0.0)
+    if not math.isfinite(value):
+        raise ValueError(f"start value of {variable.name} is not finite")
+    return repr(value)
+
+
+def variables_header(component: str, variables: list[NativeVariable], token: str) -> str:
+    """``variables.h``: the model identifier, token, ModelVariables struct and the MODEL_VARIABLES table."""
+    c_types = {"Float64": "double {};", "Int32": "int32_t {};", "String": "char {}[STRING_CAPACITY];"}
+    causality = {"parameter": "Parameter", "input": "Input", "output": "Output", "local": "Local"}
+    variability = {"fixed": "Fixed", "tunable": "Tunable", "discrete": "Discrete", "continuous": "Continuous"}
+    lines = [
+        f"/* variables.h of the native {component}.fmu: generated by orchestrator/native_build.py from",
+        f" * auv_cosim.parameters.SCHEMAS[\"{component}\"] and the pythonfmu FMU's inputs and outputs.  Do not edit. */",
+        "#ifndef VARIABLES_H", "#define VARIABLES_H", "", "#include <stdint.h>", "",
+        f"#define MODEL_IDENTIFIER {_c_string(MODEL_IDENTIFIERS[component])}",
+        f"#define INSTANTIATION_TOKEN {_c_string(token)}",
+        f"#define STRING_CAPACITY {STRING_CAPACITY[component]}",
+        f"#define MODEL_STATUS_VARIABLE {STATUS_VARIABLE[0]}", "",
+        "typedef struct {",
+    ]
+    lines += [f"    {c_types[v.type].format(v.name)} /* {v.value_reference}: {v.unit or v.type} */" for v in variables]
+    lines += ["} ModelVariables;", "", "/* X(name, value reference, type, causality, variability, start) */",
+              "#define MODEL_VARIABLES(X) \\"]
+    rows = [f"    X({v.name}, {v.value_reference}, {v.type}, {causality[v.causality]}, {variability[v.variability]}, "
+            f"{_c_value(v)})" for v in variables]
+    lines += [row + " \\" for row in rows[:-1]] + [rows[-1], "", "#endif", ""]
+    for v in variables:
+        if v.type == "String" and len(str(v.start).encode()) >= STRING_CAPACITY[component]:
+            raise ValueError(f"start value of {v.name} is longer than STRING_CAPACITY")
+    return "\n".join(lines)
+
+
+def _token(digest: str) -> str:
+    """A GUID-shaped token from a content digest (deterministic builds)."""
+    return "{" + f"{digest[:8]}-{digest[8:12]}-{digest[12:16]}-{digest[16:20]}-{digest[20:32]}" + "}"
+
+
+def _unit_definitions(variables: list[NativeVariable]) -> list[str]:
+    from orchestrator.fmu_build import unit_base
+
+    lines = ["  <UnitDefinitions>"]
+    for unit in sorted({v.unit for v in variables if v.type == "Float64"}):
+        exponents, factor = unit_base(unit)
+        attributes = "".join(f" {k}={quoteattr(str(e))}" for k, e in sorted(exponents.items()))
+        if factor != 1.0:
+            attributes += f" factor={quoteattr(repr(factor))}"
+        lines += [f"    <Unit name={quoteattr(unit)}>", f"      <BaseUnit{attributes}/>", "    </Unit>"]
+    lines.append("  </UnitDefinitions>")
+    return lines
+
+
+def _start_attribute(variable: NativeVariable) -> str:
+    if variable.start is None or variable.causality == "local":
+        return ""
+    if variable.type == "Float64":
+        return f" start={quoteattr(repr(float(variable.start)))}"
+    return f" start={quoteattr(str(variable.start))}"
+
+
+def _initial(variable: NativeVariable) -> str:
+    if variable.causality == "parameter":
+        return ' initial="exact"'
+    if variable.causality == "output":
+        return ' initial="calculated"'
+    return ""
+
+
+def model_description_fmi2(component: str, variables: list[NativeVariable], token: str, sources: list[str],
+                           description: str) -> str:
+    start, stop, step = DEFAULT_EXPERIMENT
+    identifier = MODEL_IDENTIFIERS[component]
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(MODEL_NAMES[component])} guid={quoteattr(token)}'
+        f' description={quoteattr(description)} generationTool="auv-cosim native build (C99, no Python)"'
+        ' variableNamingConvention="structured" numberOfEventIndicators="0">',
+        f'  <CoSimulation modelIdentifier={quoteattr(identifier)} needsExecutionTool="false"'
+        ' canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0"'
+        ' canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false"'
+        ' canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="true" canSerializeFMUstate="true"'
+        ' providesDirectionalDerivative="false">',
+        "    <SourceFiles>",
+        *[f"      <File name={quoteattr(name)}/>" for name in sources],
+        "    </SourceFiles>",
+        "  </CoSimulation>",
+        *_unit_definitions(variables),
+        "  <LogCategories>",
+        '    <Category name="logStatusError" description="Messages of calls that return fmi2Error"/>',
+        '    <Category name="logStatusWarning" description="Messages of calls that return fmi2Warning"/>',
+        '    <Category name="logEvents" description="Information messages"/>',
+        "  </LogCategories>",
+        f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>',
+        "  <ModelVariables>",
+    ]
+    fmi2_type = {"Float64": "Real", "Int32": "Integer", "String": "String"}
+    for v in variables:
+        unit = f" unit={quoteattr(v.unit)}" if v.type == "Float64" else ""
+        lines += [
+            f"    <!-- index {v.value_reference + 1} -->",
+            f"    <ScalarVariable name={quoteattr(v.name)} valueReference=\"{v.value_reference}\""
+            f" description={quoteattr(v.description)} causality=\"{v.causality}\" variability=\"{v.variability}\""
+            f"{_initial(v)}>",
+            f"      <{fmi2_type[v.type]}{_start_attribute(v)}{unit}/>",
+            "    </ScalarVariable>",
+        ]
+    outputs = [v for v in variables if v.causality == "output"]
+    lines += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
+    # Outputs change in doStep only: no direct feedthrough from the inputs at a communication point.
+    lines += [f'      <Unknown index="{v.value_reference + 1}" dependencies=""/>' for v in outputs]
+    lines += ["    </Outputs>", "    <InitialUnknowns>"]
+    lines += [f'      <Unknown index="{v.value_reference + 1}"/>' for v in outputs]
+    lines += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(lines)
+
+
+def model_description_fmi3(component: str, variables: list[NativeVariable], token: str, description: str) -> str:
+    start, stop, step = DEFAULT_EXPERIMENT
+    identifier = MODEL_IDENTIFIERS[component]
+    time_vr = len(variables)
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(MODEL_NAMES[component])}'
+        f' instantiationToken={quoteattr(token)} description={quoteattr(description)}'
+        ' generationTool="auv-cosim native build (C99, no Python)" variableNamingConvention="structured">',
+        f'  <CoSimulation modelIdentifier={quoteattr(identifier)} canHandleVariableCommunicationStepSize="true"'
+        ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesDirectionalDerivatives="false"'
+        ' hasEventMode="false" providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false"'
+        ' fixedInternalStep="false"/>',
+        *_unit_definitions(variables + [NativeVariable("time", time_vr, "Float64", "independent", "continuous",
+                                                       None, "s", "")]),
+        "  <LogCategories>",
+        '    <Category name="logStatusError" description="Messages of calls that return fmi3Error"/>',
+        '    <Category name="logStatusWarning" description="Messages of calls that return fmi3Warning"/>',
+        '    <Category name="logEvents" description="Information messages"/>',
+        "  </LogCategories>",
+        f'  <DefaultExperiment startTime="{start!r}" stopTime="{stop!r}" stepSize="{step!r}"/>',
+        "  <ModelVariables>",
+        f'    <Float64 name="time" valueReference="{time_vr}" causality="independent" variability="continuous"'
+        ' unit="s" description="simulation time"/>',
+    ]
+    for v in variables:
+        attributes = (f"name={quoteattr(v.name)} valueReference=\"{v.value_reference}\" "
+                      f"description={quoteattr(v.description)} causality=\"{v.causality}\" "
+                      f"variability=\"{v.variability}\"{_initial(v)}")
+        if v.type == "String":
+            if v.start is None:
+                lines.append(f"    <String {attributes}/>")
+            else:
+                lines += [f"    <String {attributes}>", f"      <Start value={quoteattr(str(v.start))}/>",
+                          "    </String>"]
+        else:
+            unit = f" unit={quoteattr(v.unit)}" if v.type == "Float64" else ""
+            lines.append(f"    <{v.type} {attributes}{unit}{_start_attribute(v)}/>")
+    outputs = [v for v in variables if v.causality == "output"]
+    lines += ["  </ModelVariables>", "  <ModelStructure>"]
+    lines += [f'    <Output valueReference="{v.value_reference}" dependencies=""/>' for v in outputs]
+    lines += [f'    <InitialUnknown valueReference="{v.value_reference}"/>' for v in outputs]
+    lines += ["  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(lines)
+
+
+def build_description_fmi3(component: str, sources: list[str]) -> str:
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<fmiBuildDescription fmiVersion="3.0">',
+        f'  <BuildConfiguration modelIdentifier={quoteattr(MODEL_IDENTIFIERS[component])}>',
+        '    <SourceFileSet language="C99">',
+        *[f"      <SourceFile name={quoteattr(name)}/>" for name in sources],
+        "    </SourceFileSet>",
+        "  </BuildConfiguration>",
+        "</fmiBuildDescription>",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def fmi_headers() -> Path:
+    """The FMI 2.0 and 3.0 headers (fmpy ships them in its ``c-code`` directory)."""
+    import fmpy
+
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def component_sources(component: str, fmi_version: int) -> dict[str, bytes]:
+    """``{file name: bytes}`` of everything the FMU's binary is compiled from (flat, as in ``sources/``).
+
+    ``variables.h`` is generated; its token is a digest of the other files.
+    """
+    own = REPO_ROOT / "fmus" / component / "native"
+    files = {name: (COMMON_DIR / name).read_bytes() for name in COMMON_HEADERS + COMMON_SOURCES}
+    files[FMI_LAYER[fmi_version]] = (COMMON_DIR / FMI_LAYER[fmi_version]).read_bytes()
+    files["config.h"] = (own / "config.h").read_bytes()
+    files["model.c"] = (own / "model.c").read_bytes()
+    variables = native_variables(component)
+    digest = hashlib.sha256(f"fmi{fmi_version}\0".encode())
+    for name in sorted(files):
+        digest.update(name.encode() + b"\0" + files[name] + b"\0")
+    digest.update(variables_header(component, variables, "").encode())
+    files["variables.h"] = variables_header(component, variables, _token(digest.hexdigest())).encode()
+    return files
+
+
+def token_of(sources: dict[str, bytes]) -> str:
+    """The instantiation token written into ``variables.h``."""
+    for line in sources["variables.h"].decode().splitlines():
+        if line.startswith("#define INSTANTIATION_TOKEN"):
+            return line.split('"')[1]
+    raise ValueError("variables.h has no INSTANTIATION_TOKEN")
+
+
+def c_files(component: str, fmi_version: int) -> list[str]:
+    """The translation units of the FMU, in compile order."""
+    return [FMI_LAYER[fmi_version], *COMMON_SOURCES, "model.c"]
+
+
+def compile_binary(source_dir: Path, out: Path, files: list[str], compiler: str = "", windows: bool = False) -> None:
+    """Compile ``files`` of ``source_dir`` into the shared library ``out`` with the project's CFLAGS.
+
+    Raises :class:`NativeBuildError` with the compiler's output when it fails or prints anything.
+    """
+    compiler = compiler or os.environ.get("CC") or "gcc"
+    command = [compiler, *CFLAGS, "-shared", "-o", str(out), f"-I{source_dir}", f"-I{fmi_headers()}",
+               *[str(source_dir / f) for f in files]]
+    command += ["-static-libgcc"] if windows else ["-lm"]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    except FileNotFoundError:
+        raise NativeBuildError(f"C compiler {compiler!r} not found (set $CC)") from None
+    output = (done.stdout + done.stderr).strip()
+    if done.returncode != 0 or output:
+        raise NativeBuildError(f"{' '.join(command)} failed:\n{output}")
+
+
+def _write_zip(dest: Path, members: dict[str, bytes]) -> None:
+    """A deterministic zip (sorted members, fixed time stamps), written atomically."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".fmu", dir=dest.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(members):
+                info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+                info.external_attr = 0o644 << 16
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zf.writestr(info, members[name])
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _description(component: str) -> str:
+    inputs_outputs = {"controller": "AUV bottom following: LQG/LTR or FW-LQG wing law beta = sat(K x_hat) "
+                                    "(Eqs. 20-22) and speed loop, native C build (no Python)"}
+    return inputs_outputs[component]
+
+
+def build_native_fmu(component: str, fmi_version: int, dest: Path, windows: bool | None = None) -> Path:
+    """Build the native ``component`` FMU for FMI ``fmi_version`` (2 or 3) at ``dest``; returns ``dest``.
+
+    ``windows``: also cross-compile the win64 binary (default: when ``x86_64-w64-mingw32-gcc`` is found).
+    """
+    dest = Path(dest)
+    sources = component_sources(component, fmi_version)
+    token = token_of(sources)
+    identifier = MODEL_IDENTIFIERS[component]
+    variables = native_variables(component)
+    compiled = c_files(component, fmi_version)
+    members = {f"sources/{name}": data for name, data in sources.items()}
+    if fmi_version == 2:
+        members["modelDescription.xml"] = model_description_fmi2(
+            component, variables, token, compiled, _description(component)).encode()
+        platform_dirs = {"linux": "linux64", "windows": "win64"}
+    else:
+        members["modelDescription.xml"] = model_description_fmi3(
+            component, variables, token, _description(component)).encode()
+        members["sources/buildDescription.xml"] = build_description_fmi3(component, compiled).encode()
+        platform_dirs = {"linux": "x86_64-linux", "windows": "x86_64-windows"}
+    if windows is None:
+        windows = shutil.which(MINGW) is not None
+    with tempfile.TemporaryDirectory(prefix=f"auv_native_{component}_") as tmp:
+        source_dir = Path(tmp) / "sources"
+        source_dir.mkdir()
+        for name, data in sources.items():
+            (source_dir / name).write_bytes(data)
+        binary = Path(tmp) / f"{identifier}.so"
+        compile_binary(source_dir, binary, compiled)
+        members[f"binaries/{platform_dirs['linux']}/{identifier}.so"] = binary.read_bytes()
+        if windows:
+            dll = Path(tmp) / f"{identifier}.dll"
+            compile_binary(source_dir, dll, compiled, compiler=MINGW, windows=True)
+            members[f"binaries/{platform_dirs['windows']}/{identifier}.dll"] = dll.read_bytes()
+    _write_zip(dest, members)
+    return dest
+
+
+def native_fmu_names(component: str) -> dict[int, str]:
+    """File names of the native FMUs of ``component`` by FMI version."""
+    return {2: f"{component}.fmu", 3: f"{component}_fmi3.fmu"}
+
+
+def build_native_fmus(out_dir: Path) -> dict[str, Path]:
+    """Every native FMU into ``out_dir``: ``{file stem: path}`` (``controller``, ``controller_fmi3``)."""
+    built = {}
+    for component in NATIVE_COMPONENTS:
+        for version, name in native_fmu_names(component).items():
+            built[Path(name).stem] = build_native_fmu(component, version, Path(out_dir) / name)
+    return built
