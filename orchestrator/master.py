@@ -321,6 +321,53 @@ def check_connections(system, model_descriptions: dict) -> None:
                                 f"{variable.type}; only Real signals are supported")
 
 
+def replace_components(system, replacements) -> None:
+    """Point components of ``system`` at other FMUs: ``replacements`` maps component name -> FMU path.
+
+    The replacement must be an FMI 2.0 co-simulation FMU with the variables
+    the system uses under the same names; :class:`FmuSystem` checks the
+    connections and recorded outputs, :func:`check_replacement` the units.
+    Raises :class:`UserError` for an unknown component or a missing file.
+    """
+    from .ssp_files import Component
+
+    for name, path in dict(replacements or {}).items():
+        known = [c.name for c in system.components]
+        if name not in known:
+            raise UserError(f"--replace {name}={path}: no component {name!r} in {system.path} "
+                            f"(components: {', '.join(known)})")
+        if not os.path.isfile(path):
+            raise UserError(f"--replace {name}={path}: no such FMU file")
+        index = known.index(name)
+        old = system.components[index]
+        system.components[index] = Component(old.name, os.path.abspath(path), old.connectors)
+        system.replaced[name] = old.source
+
+
+def check_replacement(system, component: str, original, replacement) -> None:
+    """The replacement FMU has every variable of ``original`` that the system uses, with the same type and unit.
+
+    Used: connection ends and the master's recorded outputs.  One
+    :class:`UserError` listing every missing variable and every mismatch.
+    """
+    used = {c.start_connector for c in system.connections if c.start_element == component}
+    used |= {c.end_connector for c in system.connections if c.end_element == component}
+    used |= {variable for comp, variable in SIGNAL_SOURCES.values() if comp == component}
+    old, new = _variables(original), _variables(replacement)
+    missing = sorted(name for name in used if name in old and name not in new)
+    different = []
+    for name in sorted(used & set(old) & set(new)):
+        a, b = old[name], new[name]
+        if (a.type, a.causality) != (b.type, b.causality):
+            different.append(f"{name} is a {b.type} {b.causality}, expected a {a.type} {a.causality}")
+        elif (a.unit or "") != (b.unit or ""):
+            different.append(f"{name} has unit {b.unit or 'none'!s}, expected {a.unit or 'none'}")
+    if missing or different:
+        problems = ([f"missing {', '.join(missing)}"] if missing else []) + different
+        raise UserError(f"--replace {component}={system.component(component).source}: does not fit the system: "
+                        + "; ".join(problems))
+
+
 def _parameter_types(model_description) -> dict:
     return {v.name: v.type for v in model_description.modelVariables
             if v.causality in ("parameter", "input") and v.variability != "constant"}
@@ -432,6 +479,7 @@ class FmuSystem:
         self.system = system
         self.model_descriptions = {}
         self.unzipdirs = {}
+        replaced = system.replaced
         for c in system.components:
             path = system.fmu_path(c)
             if not os.path.isfile(path):
@@ -440,8 +488,14 @@ class FmuSystem:
                 self.model_descriptions[c.name], self.unzipdirs[c.name] = extracted.get(path)
             except Exception as exc:  # fmpy raises plain exceptions for broken FMUs
                 raise UserError(f"{system.path}: component {c.name!r}: cannot read FMU {c.source}: {exc}") from None
-            if self.model_descriptions[c.name].coSimulation is None:
-                raise UserError(f"{c.source}: not an FMI 2.0 co-simulation FMU")
+            md = self.model_descriptions[c.name]
+            if md.fmiVersion != "2.0" or md.coSimulation is None:
+                raise UserError(f"{c.source}: not an FMI 2.0 co-simulation FMU (FMI {md.fmiVersion}); the master "
+                                "runs FMI 2.0 co-simulation FMUs")
+            if c.name in replaced:
+                original = os.path.normpath(os.path.join(system.directory, replaced[c.name]))
+                if os.path.isfile(original):
+                    check_replacement(system, c.name, extracted.get(original)[0], md)
         check_connections(system, self.model_descriptions)
         self.slaves: list[_Slave] = []
 
@@ -881,7 +935,7 @@ def _schema_types() -> dict:
 def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_time: float | None = None,
             step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
             monolithic: bool = False, progress: bool | None = None, keep_results: bool = True,
-            extracted: ExtractedFmus | None = None) -> RunResult:
+            extracted: ExtractedFmus | None = None, replace: dict | None = None) -> RunResult:
     """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
 
     Parameters
@@ -912,6 +966,10 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     extracted : ExtractedFmus, optional
         Reuse FMUs unzipped by earlier runs of this process (sweeps) instead
         of unzipping them into the run's temporary directory.
+    replace : dict, optional
+        ``{component: FMU path}``: run these FMUs in place of the SSP's (e.g.
+        the native ``build/native/controller.fmu``); variables are matched by
+        name, see :func:`replace_components`.
 
     Returns
     -------
@@ -925,6 +983,10 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
         directory = open_ssp(ssp_path, os.path.join(workdir, "ssp"))
         system = read_ssd(directory)
+        if replace:
+            if monolithic:
+                raise UserError("--replace swaps FMUs of the co-simulation; the monolithic run has none")
+            replace_components(system, replace)
         settings = run_settings(system, stop_time, step_size, output_interval)
         scenarios = scenarios_in(system) if scenario is not None else {}
         scenario_name, params = parameter_list(system, scenarios, scenario, start_values)

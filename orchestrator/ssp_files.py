@@ -88,6 +88,8 @@ class SystemDescription:
     stop_time: float | None = None
     step_size: float | None = None  #: OSP FixedStepAlgorithm baseStepSize annotation
     path: str = field(default="")  #: the SSD file
+    #: components run with another FMU (``--replace``): name -> the SSD's own ``source``
+    replaced: dict = field(default_factory=dict)
 
     def component(self, name: str) -> Component:
         for c in self.components:

@@ -1,14 +1,17 @@
-"""``auv-cosim build``: the three component FMUs and ``system.ssp`` (an SSP that is also an FMU).
+"""``auv-cosim build``: the component FMUs, their native C builds and ``system.ssp`` (an SSP that is also an FMU).
 
-Writes ``<output-dir>/fmus/{plant,estimator,controller}.fmu`` (pythonfmu) and
-``<output-dir>/system.ssp``: ``SystemStructure.ssd`` at the root, the FMUs
-and the scenario SSV files under ``resources/``, and at the same time an
-FMI 2.0 co-simulation FMU (``fmpy simulate build/system.ssp`` runs the
-headline scenario).  See docs/system_ssp.md.
+Writes ``<output-dir>/fmus/{plant,estimator,controller}.fmu`` (pythonfmu),
+``<output-dir>/native/controller.fmu`` and ``controller_fmi3.fmu`` (C99, no
+Python: FMI 2.0 and FMI 3.0 co-simulation, sources inside; see
+docs/native_fmus.md) and ``<output-dir>/system.ssp``: ``SystemStructure.ssd``
+at the root, the FMUs and the scenario SSV files under ``resources/``, and at
+the same time an FMI 2.0 co-simulation FMU (``fmpy simulate build/system.ssp``
+runs the headline scenario).  See docs/system_ssp.md.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -34,6 +37,7 @@ def run(args) -> int:
 
     from ..errors import UserError
     from ..fmu_build import build_fmus
+    from ..native_build import NativeBuildError, build_native_fmus
     from ..system_build import build_system_ssp
 
     out_dir = Path(args.output_dir)
@@ -43,6 +47,15 @@ def run(args) -> int:
     fmus = build_fmus(out_dir / "fmus")
     for name, path in fmus.items():
         print(f"wrote {path}  ({name}, {_size(path)})")
+    try:
+        native = build_native_fmus(out_dir / "native")
+    except NativeBuildError as exc:  # the compiler's own output first, for whoever changed the C sources
+        print(exc, file=sys.stderr)
+        raise UserError("native FMUs: the C compiler failed (its output above)") from None
+    for name, path in native.items():
+        with zipfile.ZipFile(path) as zf:
+            platforms = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/")})
+        print(f"wrote {path}  ({name}, native C, {', '.join(platforms)}, {_size(path)})")
     system = build_system_ssp(out_dir / "system.ssp", fmus, SSD_SOURCE, SCENARIO_SOURCES)
     with zipfile.ZipFile(system) as zf:
         names = zf.namelist()

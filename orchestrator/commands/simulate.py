@@ -37,6 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--plot", default=None, metavar="FILE", help="write the eight charts of the run to FILE (.png, .pdf, .svg)")
     p.add_argument("--monolithic", action="store_true",
                    help="run the in-process reference loop (same parameters, no FMI) instead of the FMUs")
+    p.add_argument("--replace", action="append", default=[], metavar="COMPONENT=FMU",
+                   help="run FMU in place of the SSP's component (variables matched by name), e.g. "
+                        "controller=build/native/controller.fmu; repeatable")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -45,6 +48,19 @@ def start_value_pairs(tokens: list[str]) -> list[tuple[str, str]]:
     if len(tokens) % 2:
         raise UserError(f"--start-values takes NAME VALUE pairs; {tokens[-1]!r} has no value")
     return list(zip(tokens[0::2], tokens[1::2]))
+
+
+def replacement_map(items: list[str]) -> dict:
+    """``{component: path}`` from ``--replace COMPONENT=FMU`` arguments."""
+    out = {}
+    for item in items:
+        component, sep, path = item.partition("=")
+        if not sep or not component or not path:
+            raise UserError(f"--replace {item!r}: expected COMPONENT=FMU, e.g. controller=build/native/controller.fmu")
+        if component in out:
+            raise UserError(f"--replace: component {component!r} given twice")
+        out[component] = path
+    return out
 
 
 def summary_lines(result) -> list[str]:
@@ -72,7 +88,8 @@ def run(args) -> int:
                      step_size=args.step_size, output_interval=args.output_interval,
                      output_file=args.output_file or DEFAULT_OUTPUT, monolithic=args.monolithic,
                      progress=False if args.no_progress else None,
-                     keep_results=bool(args.plot))  # the CSV streams to disk; rows kept only for the plot
+                     keep_results=bool(args.plot),  # the CSV streams to disk; rows kept only for the plot
+                     replace=replacement_map(args.replace))
     for line in summary_lines(result):
         print(line)
     print(f"results: {result.output_file}")
