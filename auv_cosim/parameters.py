@@ -111,6 +111,10 @@ def make_controller(values: dict) -> Controller:
     v = coerce("controller", values)
     if v["output_feedback"] not in (0, 1):
         raise ValueError(f"controller parameter output_feedback={v['output_feedback']!r} must be 0 or 1")
+    # checked in state feedback too (where the estimator is not built): a misspelt mode is an error either way
+    if v["estimator_mode"] not in ESTIMATOR_MODES:
+        raise ValueError(f"controller parameter estimator_mode={v['estimator_mode']!r} is not one of "
+                         f"{', '.join(ESTIMATOR_MODES)}")
     return Controller(
         _pick(VehicleParams, v),
         _pick(DesignParams, v),

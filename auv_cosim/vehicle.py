@@ -500,7 +500,8 @@ def trim_propeller_rate(p: VehicleParams, u0: float) -> float:
         hi *= 2.0
         if hi > 1e4:
             raise ValueError(f"no propeller rate balances surge drag at u0={u0} m/s")
-    return float(brentq(lambda nu: surge_force_at_trim(p, u0, nu), lo, hi, xtol=1e-12))
+    # xtol 1e-14 rev/s: the root to a few ulps, which is where the native controller's Brent search stops too
+    return float(brentq(lambda nu: surge_force_at_trim(p, u0, nu), lo, hi, xtol=1e-14))
 
 
 def saturate(value: float, limit: float) -> float:

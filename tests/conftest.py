@@ -72,3 +72,15 @@ def pytest_unconfigure(config):
         from orchestrator.cli import exit_now_if_fmus_loaded
 
         exit_now_if_fmus_loaded(_EXIT_STATUS["status"])
+
+
+@_pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory):
+    """The native C controller FMUs built once per session: {"controller": FMI 2.0 path, "controller_fmi3": FMI 3.0}."""
+    import shutil
+
+    if shutil.which("gcc") is None and not __import__("os").environ.get("CC"):
+        _pytest.skip("no C compiler")
+    from orchestrator.native_build import build_native_fmus
+
+    return build_native_fmus(tmp_path_factory.mktemp("native"))

@@ -99,10 +99,12 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
         int found = 0;
         for (size_t j = 0; j < sizeof known / sizeof known[0]; j++)
             if (categories[i] && strcmp(categories[i], known[j]) == 0) found = 1;
-        if (!found) {
-            model_error(m, "fmi2SetDebugLogging: unknown log category %s (known: logStatusError, logStatusWarning, "
-                           "logEvents)", categories[i] ? categories[i] : "(NULL)");
-            return finish(m, Error);
+        if (!found) { /* a debug setting is no reason to stop the simulation: a warning */
+            model_log(m, Warning, "logStatusWarning",
+                      "fmi2SetDebugLogging: unknown log category %s (known: logStatusError, logStatusWarning, "
+                      "logEvents)", categories[i] ? categories[i] : "(NULL)");
+            m->logging_on = loggingOn != fmi2False;
+            return fmi2Warning;
         }
     }
     m->logging_on = loggingOn != fmi2False;
@@ -205,10 +207,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     BEGIN(fmi2Reset, MASK_fmi2Reset);
-    Fmi2Instance *instance = (Fmi2Instance *)c;
-    char name[INSTANCE_NAME_CAPACITY];
-    memcpy(name, m->instance_name, sizeof name);
-    model_initialize_instance(m, 2, name, m->logging_on, log_to_host, &instance->context);
+    model_reset_instance(m);
     return fmi2OK;
 }
 

@@ -312,15 +312,13 @@ fmi3Status fmi3Terminate(fmi3Instance instance)
 }
 
 /* Back to Instantiated with the start values, as after fmi3InstantiateCoSimulation; the callbacks, the
- * instance name and the logging switch stay.  The FMU state copies go with the rest of the instance
- * (model_initialize_instance clears it): handles taken before the reset are no longer valid. */
+ * instance name, the logging switch and the FMU state copies the host holds stay (model_reset_instance),
+ * so a state taken before the reset can still be restored or freed. */
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
     BEGIN("fmi3Reset", MASK_fmi3Reset);
-    char name[INSTANCE_NAME_CAPACITY];
-    memcpy(name, m->instance_name, sizeof name); /* model_initialize_instance clears m first */
     Instance3 *fmi = layer(m);
-    model_initialize_instance(m, 3, name, m->logging_on, m->log, fmi);
+    model_reset_instance(m);
     fmi->stop_time_defined = 0;
     fmi->stop_time = 0.0;
     LOG_EVENT(m, "fmi3Reset");

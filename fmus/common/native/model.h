@@ -142,6 +142,10 @@ uint32_t model_time_value_reference(void);
 void model_initialize_instance(ModelInstance *m, int fmi_version, const char *instance_name, int logging_on,
                                LogMessage log, void *fmi_context);
 
+/* fmi2Reset / fmi3Reset: start values, model_reset, state Instantiated, time 0; the instance's name,
+ * logger and the FMU state copies the host holds stay. */
+void model_reset_instance(ModelInstance *m);
+
 /* Log at status Error (category logStatusError) with the instance name in front; printf-style. */
 void model_error(ModelInstance *m, const char *format, ...)
 #if defined(__GNUC__)

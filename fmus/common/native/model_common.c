@@ -63,6 +63,16 @@ void model_initialize_instance(ModelInstance *m, int fmi_version, const char *in
     model_reset(m);
 }
 
+void model_reset_instance(ModelInstance *m)
+{
+    /* everything but who the instance is, its logger and the FMU state copies the host holds */
+    m->state = StateInstantiated;
+    m->time = m->start_time = 0.0;
+    m->initial_dirty = 1;
+    set_start_values(&m->data.v);
+    model_reset(m);
+}
+
 static void vlog(ModelInstance *m, Status status, const char *category, const char *format, va_list args)
 {
     int n = snprintf(m->message, sizeof m->message, "%s: ", m->instance_name);
@@ -156,8 +166,8 @@ static const VariableInfo *lookup(ModelInstance *m, uint32_t vr, VariableType ty
 static int settable(ModelInstance *m, const VariableInfo *info, const char *function)
 {
     if (info->causality == CausalityOutput || info->causality == CausalityLocal) {
-        model_error(m, "%s: variable %s is an %s and cannot be set", function, info->name,
-                    info->causality == CausalityOutput ? "output" : "local variable");
+        model_error(m, "%s: variable %s is %s and cannot be set", function, info->name,
+                    info->causality == CausalityOutput ? "an output" : "a local variable");
         return 0;
     }
     int allowed = StateInstantiated | StateInitializationMode;
@@ -305,19 +315,21 @@ Status model_set_string(ModelInstance *m, const uint32_t vr[], size_t n, const c
 
 /* ---- doStep ------------------------------------------------------------------------------------- */
 
+#define DO_STEP_NAME(m) ((m)->fmi_version == 2 ? "fmi2DoStep" : "fmi3DoStep")
+
 Status model_step_checked(ModelInstance *m, double current_communication_point, double h)
 {
     model_clear_status(m);
     if (!(isfinite(h) && h > 0.0)) {
-        model_error(m, "doStep: communication step %.17g s must be finite and > 0", h);
+        model_error(m, "%s: communication step %.17g s must be finite and > 0", DO_STEP_NAME(m), h);
         return Error;
     }
     /* The host must continue where the last step ended (FMI 2.0 section 4.2.2): a jump is refused.  The
      * tolerance covers a host that counts time as k h while this FMU adds the steps up. */
     double tolerance = 1e-9 * fmax(1.0, fabs(m->time));
     if (!isfinite(current_communication_point) || fabs(current_communication_point - m->time) > tolerance) {
-        model_error(m, "doStep: communication point %.17g s is not the FMU's time %.17g s", current_communication_point,
-                    m->time);
+        model_error(m, "%s: communication point %.17g s is not the FMU's time %.17g s", DO_STEP_NAME(m),
+                    current_communication_point, m->time);
         return Error;
     }
     for (size_t i = 0; i < VARIABLE_COUNT; i++) {
