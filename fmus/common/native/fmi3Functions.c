@@ -147,8 +147,9 @@ static fmi3Status no_variables(fmi3Instance instance, const char *function, int 
 static int scalar_counts(ModelInstance *m, const char *function, size_t n_value_references, size_t n_values)
 {
     if (n_values == n_value_references) return 1;
-    model_error(m, "%s: nValues = %zu but nValueReferences = %zu (every variable of this FMU is a scalar)",
-                function, n_values, n_value_references);
+    /* %lu, not %zu: the Windows C runtime of mingw-w64 builds has no %zu */
+    model_error(m, "%s: nValues = %lu but nValueReferences = %lu (every variable of this FMU is a scalar)",
+                function, (unsigned long)n_values, (unsigned long)n_value_references);
     return 0;
 }
 
@@ -161,7 +162,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 {
     BEGIN("fmi3SetDebugLogging", MASK_fmi3SetDebugLogging);
     if (nCategories > 0 && !categories) {
-        model_error(m, "fmi3SetDebugLogging: NULL categories with nCategories = %zu", nCategories);
+        model_error(m, "fmi3SetDebugLogging: NULL categories with nCategories = %lu", (unsigned long)nCategories);
         return refuse(m);
     }
     /* Errors and warnings are logged anyway; the switch is for logEvents, on with every category
