@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import math
+import platform
 import shutil
 import subprocess
 import sys
@@ -262,8 +263,12 @@ def test_fmpy_source_build_gives_identical_results(native_fmus, key, tmp_path):
             outputs.append([native.step(h, inputs) for h, inputs in random_inputs(np.random.default_rng(3), 200, 0.02)])
         finally:
             native.close()
-    # fmpy's CMake build may use other flags (-O3, FMA contraction): equal to rounding, not to the bit
-    np.testing.assert_allclose(outputs[1], outputs[0], rtol=0.0, atol=1e-12)
+    # fmpy's CMake build uses its own flags (-O3, GNU C): on x86-64, which has no FMA in its baseline, the very
+    # same numbers (measured: difference 0.0); elsewhere a compiler may contract a*b+c: equal to rounding
+    if platform.machine() in ("x86_64", "AMD64"):
+        assert outputs[1] == outputs[0]
+    else:
+        np.testing.assert_allclose(outputs[1], outputs[0], rtol=0.0, atol=1e-12)
 
 
 def _run_or_collision(ssp, scenario, replace, extracted, out_file):

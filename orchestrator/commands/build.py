@@ -3,10 +3,13 @@
 Writes ``<output-dir>/fmus/{plant,estimator,controller}.fmu`` (pythonfmu),
 ``<output-dir>/native/controller.fmu`` and ``controller_fmi3.fmu`` (C99, no
 Python: FMI 2.0 and FMI 3.0 co-simulation, sources inside; see
-docs/native_fmus.md) and ``<output-dir>/system.ssp``: ``SystemStructure.ssd``
+docs/native_fmus.md; the estimator and, once ported, the plant likewise) and
+``<output-dir>/system.ssp``: ``SystemStructure.ssd``
 at the root, the FMUs and the scenario SSV files under ``resources/``, and at
 the same time an FMI 2.0 co-simulation FMU (``fmpy simulate build/system.ssp``
-runs the headline scenario).  See docs/system_ssp.md.
+runs the headline scenario).  With all three components native, also
+``<output-dir>/system-native.ssp``: the same SSD and scenarios over the native
+FMUs.  See docs/system_ssp.md.
 """
 
 from __future__ import annotations
@@ -56,13 +59,18 @@ def run(args) -> int:
         with zipfile.ZipFile(path) as zf:
             platforms = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/")})
         print(f"wrote {path}  ({name}, native C, {', '.join(platforms)}, {_size(path)})")
-    system = build_system_ssp(out_dir / "system.ssp", fmus, SSD_SOURCE, SCENARIO_SOURCES)
-    with zipfile.ZipFile(system) as zf:
-        names = zf.namelist()
-    scenarios = sorted(n[len("resources/"):-4] for n in names
-                       if n.startswith("resources/") and n.endswith(".ssv") and n.count("/") == 1
-                       and n[len("resources/"):-4] not in fmus)
-    print(f"wrote {system}  (SSP with {len(fmus)} FMUs and {len(scenarios)} scenarios, "
-          f"and an FMI 2.0 co-simulation FMU; {_size(system)})")
-    print(f"built in {time.perf_counter() - started:.1f} s; try: fmpy simulate {system}")
+    systems = {"system.ssp": fmus}
+    if all(component in native for component in fmus):  # the whole loop native: the same SSD over the C FMUs
+        systems["system-native.ssp"] = {component: native[component] for component in fmus}
+    for file_name, components in systems.items():
+        system = build_system_ssp(out_dir / file_name, components, SSD_SOURCE, SCENARIO_SOURCES)
+        with zipfile.ZipFile(system) as zf:
+            names = zf.namelist()
+        scenarios = sorted(n[len("resources/"):-4] for n in names
+                           if n.startswith("resources/") and n.endswith(".ssv") and n.count("/") == 1
+                           and n[len("resources/"):-4] not in fmus)
+        kind = "native C FMUs" if file_name != "system.ssp" else "FMUs"
+        print(f"wrote {system}  (SSP with {len(components)} {kind} and {len(scenarios)} scenarios, "
+              f"and an FMI 2.0 co-simulation FMU; {_size(system)})")
+    print(f"built in {time.perf_counter() - started:.1f} s; try: fmpy simulate {out_dir / 'system.ssp'}")
     return 0
