@@ -185,7 +185,17 @@ def variables_header(component: str, variables: list[NativeVariable], token: str
               "#define MODEL_VARIABLES(X) \\"]
     rows = [f"    X({v.name}, {v.value_reference}, {v.type}, {causality[v.causality]}, {variability[v.variability]}, "
             f"{_c_value(v)})" for v in variables]
-    lines += [row + " \\" for row in rows[:-1]] + [rows[-1], "", "#endif", ""]
+    lines += [row + " \\" for row in rows[:-1]] + [rows[-1], ""]
+    from auv_cosim.parameters import VEHICLE_SCHEMA
+
+    vehicle = [name for name, *_ in VEHICLE_SCHEMA]
+    if all(name in {v.name for v in variables} for name in vehicle):
+        # An AuvVehicle (auv_vehicle.h) from the variables of the same names: beta_max is this FMU's
+        # beta_max (for the controller its saturation, which make_controller also gives the vehicle).
+        copies = " ".join(f"(p)->{name} = (v)->{name};" for name in vehicle)
+        lines += ["/* AuvVehicle *p from the ModelVariables *v of the same names */",
+                  f"#define AUV_VEHICLE_FROM_VARIABLES(p, v) do {{ {copies} }} while (0)", ""]
+    lines += ["#endif", ""]
     for v in variables:
         if v.type == "String" and len(str(v.start).encode()) >= NATIVE_SPECS[component].string_capacity:
             raise ValueError(f"start value of {v.name} is longer than STRING_CAPACITY")

@@ -20,13 +20,13 @@ static AuvVehicle vehicle_of(const double *values)
     return p;
 }
 
-static int model_of(const double *vehicle, const double *design, AuvModel *model, char *why)
+/* auv_lqg_ltr_design, as the native FMUs call it at exitInitializationMode */
+static int design_of(const double *vehicle, const double *design, AuvModel *model, AuvGains *gains, LaWorkspace *ws,
+                     char *why)
 {
-    AuvVehicle p = vehicle_of(vehicle);
+    AuvVehicle p = vehicle_of(vehicle), scaled;
     AuvDesignParams d = {design[0], design[1], design[2], design[3], design[4], design[5]};
-    if (auv_vehicle_validate(&p, why, AUV_WHY) || auv_design_validate(&d, why)) return 1;
-    AuvVehicle scaled = auv_vehicle_scaled(&p, d.hydro_scale);
-    return auv_linear_model(&scaled, d.u0, d.A_d, d.G_d, model, why);
+    return auv_lqg_ltr_design(&p, &d, &scaled, model, gains, ws, why);
 }
 
 EXPORT int probe_vehicle_size(void) { return (int)(sizeof(AuvVehicle) / sizeof(double)); }
@@ -37,8 +37,7 @@ EXPORT int probe_lqg(const double *vehicle, const double *design, double *A, dou
     static LaWorkspace ws; /* test code only: one call at a time */
     AuvModel model;
     AuvGains gains;
-    if (model_of(vehicle, design, &model, why) || auv_lqg_ltr_gains(&model, design[1], design[2], &gains, &ws, why))
-        return 1;
+    if (design_of(vehicle, design, &model, &gains, &ws, why)) return 1;
     memcpy(A, model.A, AUV_N * AUV_N * sizeof(double));
     memcpy(K, gains.K, AUV_N * sizeof(double));
     memcpy(M, gains.M, AUV_N * sizeof(double));
@@ -54,7 +53,7 @@ EXPORT int probe_fw(const double *vehicle, const double *design, const double *w
     AuvGains gains;
     AuvFilter f1, f3;
     AuvFrequencyWeights w = {weights[0], weights[1], weights[2], weights[3], weights[4], weights[5]};
-    if (model_of(vehicle, design, &model, why) || auv_weight_filters(&w, &f1, &f3, why)) return 1;
+    if (design_of(vehicle, design, &model, &gains, &ws, why) || auv_weight_filters(&w, &f1, &f3, why)) return 1;
     auv_augmented_model(&model, &f1, &f3, &augmented);
     if (auv_lqg_ltr_gains(&augmented, design[1], design[2], &gains, &ws, why)) return 1;
     *n = augmented.n;
@@ -70,7 +69,7 @@ EXPORT int probe_sampled(const double *vehicle, const double *design, double h, 
     static AuvSampledFilter f;
     AuvModel model;
     AuvGains gains;
-    if (model_of(vehicle, design, &model, why) || auv_lqg_ltr_gains(&model, design[1], design[2], &gains, &ws, why) ||
+    if (design_of(vehicle, design, &model, &gains, &ws, why) ||
         auv_sampled_filter(&model, gains.Q_o, design[2], NULL, h, &f, &ws, why))
         return 1;
     memcpy(Phi, f.Phi, AUV_N * AUV_N * sizeof(double));

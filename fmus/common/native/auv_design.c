@@ -174,6 +174,15 @@ int auv_lqg_ltr_gains(const AuvModel *model, double R_c, double R_o, AuvGains *o
     return 0;
 }
 
+int auv_lqg_ltr_design(const AuvVehicle *vehicle, const AuvDesignParams *design, AuvVehicle *model_vehicle,
+                       AuvModel *model, AuvGains *gains, LaWorkspace *ws, char *why)
+{
+    if (auv_vehicle_validate(vehicle, why, AUV_WHY) || auv_design_validate(design, why)) return 1;
+    *model_vehicle = auv_vehicle_scaled(vehicle, design->hydro_scale);
+    return auv_linear_model(model_vehicle, design->u0, design->A_d, design->G_d, model, why) ||
+           auv_lqg_ltr_gains(model, design->R_c, design->R_o, gains, ws, why);
+}
+
 /* lead_lag: F(s) = k (1 + s/a) / (1 + s/b); no state when a == b. */
 static AuvFilter lead_lag(double k, double a, double b)
 {

@@ -101,6 +101,11 @@ void auv_heave_pitch_inertia_inverse(const AuvVehicle *p, double out[4]);
  * design without a stabilising solution. */
 int auv_lqg_ltr_gains(const AuvModel *model, double R_c, double R_o, AuvGains *out, LaWorkspace *ws, char *why);
 
+/* lqg_ltr_design: validate the vehicle and the design, the linear model of the vehicle with its
+ * hydrodynamics scaled by hydro_scale (into *model_vehicle and *model) and its LQG/LTR gains. */
+int auv_lqg_ltr_design(const AuvVehicle *vehicle, const AuvDesignParams *design, AuvVehicle *model_vehicle,
+                       AuvModel *model, AuvGains *gains, LaWorkspace *ws, char *why);
+
 /* weight_filters: F1 and F3 = F2^-1 F1 (series realisation as control.series). */
 int auv_weight_filters(const AuvFrequencyWeights *w, AuvFilter *f1, AuvFilter *f3, char *why);
 

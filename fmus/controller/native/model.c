@@ -16,17 +16,6 @@
 
 static const char *const KIND_NAMES[] = {"lqg_ltr", "fw_lqg"};
 
-static AuvVehicle vehicle_of(const ModelVariables *v)
-{
-    /* the generated ModelVariables has every vehicle field under its name; beta_max is the controller's
-     * saturation, which make_controller also gives the vehicle */
-    AuvVehicle p;
-#define COPY(name) p.name = v->name;
-    AUV_VEHICLE_FIELDS(COPY)
-#undef COPY
-    return p;
-}
-
 static AuvDesignParams design_of(const ModelVariables *v)
 {
     AuvDesignParams d = {v->u0, v->R_c, v->R_o, v->A_d, v->G_d, v->hydro_scale};
@@ -44,7 +33,8 @@ void model_calculate_initial(ModelInstance *m)
 {
     /* nu is calculated: the surge trim at the current parameters (the start value until they allow one) */
     ModelVariables *v = &m->data.v;
-    AuvVehicle p = vehicle_of(v);
+    AuvVehicle p;
+    AUV_VEHICLE_FROM_VARIABLES(&p, v);
     char why[AUV_WHY];
     double nu0;
     if (!auv_vehicle_validate(&p, why, sizeof why) && !auv_trim_propeller_rate(&p, v->u0, &nu0, why, sizeof why)) {
@@ -95,14 +85,12 @@ Status model_exit_initialization(ModelInstance *m)
     h->output_feedback = v->output_feedback || h->kind == KIND_FW_LQG;
 
     /* lqg_ltr_design: the controller's model has its hydrodynamics scaled by hydro_scale */
-    AuvVehicle vehicle = vehicle_of(v);
+    AuvVehicle vehicle, model_vehicle;
+    AUV_VEHICLE_FROM_VARIABLES(&vehicle, v);
     AuvDesignParams design = design_of(v);
-    if (auv_vehicle_validate(&vehicle, why, sizeof why) || auv_design_validate(&design, why)) return refuse(m, why);
-    AuvVehicle model_vehicle = auv_vehicle_scaled(&vehicle, design.hydro_scale);
     AuvModel model;
     AuvGains gains;
-    if (auv_linear_model(&model_vehicle, design.u0, design.A_d, design.G_d, &model, why) ||
-        auv_lqg_ltr_gains(&model, design.R_c, design.R_o, &gains, &m->scratch.ws, why))
+    if (auv_lqg_ltr_design(&vehicle, &design, &model_vehicle, &model, &gains, &m->scratch.ws, why))
         return refuse(m, why);
     memcpy(h->K, gains.K, sizeof h->K);
 

@@ -11,15 +11,6 @@
 
 #include "model.h"
 
-static AuvVehicle vehicle_of(const ModelVariables *v)
-{
-    AuvVehicle p;
-#define COPY(name) p.name = v->name;
-    AUV_VEHICLE_FIELDS(COPY)
-#undef COPY
-    return p;
-}
-
 void model_reset(ModelInstance *m)
 {
     memset(&m->data.h, 0, sizeof m->data.h);
@@ -69,14 +60,12 @@ Status model_exit_initialization(ModelInstance *m)
                     v->mode);
         return Error;
     }
-    AuvVehicle vehicle = vehicle_of(v);
+    AuvVehicle vehicle, model_vehicle;
+    AUV_VEHICLE_FROM_VARIABLES(&vehicle, v);
     AuvDesignParams design = {v->u0, v->R_c, v->R_o, v->A_d, v->G_d, v->hydro_scale};
-    if (auv_vehicle_validate(&vehicle, why, sizeof why) || auv_design_validate(&design, why)) return refuse(m, why);
-    AuvVehicle model_vehicle = auv_vehicle_scaled(&vehicle, design.hydro_scale);
     AuvModel model;
     AuvGains gains;
-    if (auv_linear_model(&model_vehicle, design.u0, design.A_d, design.G_d, &model, why) ||
-        auv_lqg_ltr_gains(&model, design.R_c, design.R_o, &gains, &m->scratch.ws, why))
+    if (auv_lqg_ltr_design(&vehicle, &design, &model_vehicle, &model, &gains, &m->scratch.ws, why))
         return refuse(m, why);
     AuvGating gating = {v->innovation_gate, v->max_consecutive_rejections};
     if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating, why))
