@@ -63,7 +63,9 @@ _DESIGN_SOURCES = ("linalg.c", "auv_vehicle.c", "auv_design.c", "auv_estimator.c
 NATIVE_SPECS = {
     "plant": NativeSpec("auv_plant", "AuvPlant", 1024,
                         "AUV bottom following: nonlinear vehicle (Eqs. 1-7) over a seabed with an altimeter "
-                        "(Section 3), native C build (no Python)", ("auv_vehicle.c",)),
+                        "(Section 3), native C build (no Python)", ("auv_vehicle.c", "auv_dynamics.c", "auv_random.c",
+                                                           "auv_text.c", "auv_seabed.c", "auv_altimeter.c",
+                                                           "auv_faults.c")),
     "estimator": NativeSpec("auv_estimator", "AuvEstimator", 64,
                             "AUV bottom following: state estimator x_hat = (w, q, theta, k, x_f) (Eqs. 19, 23-28), "
                             "native C build (no Python)", _DESIGN_SOURCES),
