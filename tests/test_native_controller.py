@@ -304,3 +304,34 @@ def test_every_scenario_with_the_native_controller_equals_pythonfmu(native_fmus,
         assert worst[name] < 1e-9, (name, worst[name])
         assert np.max(np.abs(python["beta"] - native["beta"])) < 1e-9, name
     assert len(worst) >= 34
+
+
+@pytest.mark.parametrize("case,h,rel", [("fw_lqg", 1e-4, 1e-6), ("fw_lqg", 1e-5, 1e-4), ("linear", 1e-5, 1e-6),
+                                        ("full_ekf", 1e-4, 1e-6)])
+def test_small_communication_steps_are_designed(native_fmus, case, h, rel):
+    # The sampled filter's DARE is judged with a margin relative to the sampled spectrum's size, so a
+    # 0.01 rad/s pole sampled at 10-100 kHz is stable, not "on the unit circle".  Below ~1 ms the DARE is
+    # ill-conditioned (R_d = R_o / h, Q_d ~ h): both solutions have relative residuals of 1e-11 and
+    # still differ by 1e-8 (1e-6 for FW-LQG at 10 us) relative; scipy fails outright at 0.1 us.
+    native = NativeController(native_fmus["controller"], CASES[case])
+    reference = make_controller(CASES[case])
+    try:
+        for k in range(20):
+            inputs = [0.0, 0.0, 0.0, 0.0, 0.0, 0.1 * math.cos(0.3 * k), 2.0, 1.0]
+            beta, _nu, _u = native.step(h, inputs)
+            r_beta, _r_nu = reference.step(h, 2.0, x_hat=(0.0,) * 5, y=inputs[5])
+            assert beta == pytest.approx(r_beta, rel=rel, abs=1e-15)
+    finally:
+        native.close()
+
+
+def test_a_step_past_the_largest_finite_time_is_refused(native_fmus):
+    from fmpy.fmi1 import FMICallException
+
+    native = NativeController(native_fmus["controller"], {})
+    try:
+        native.step(1e308, [0.0] * 5 + [0.0, 2.0, 1.0])  # to t = 1e308 s: finite
+        with pytest.raises(FMICallException):  # to t = 2e308 s: inf
+            native.fmu.doStep(1e308, 1e308)
+    finally:
+        native.fmu.freeInstance()

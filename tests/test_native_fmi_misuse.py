@@ -443,7 +443,7 @@ def test_deserialize_the_other_fmi_versions_state(unzipped, version, make):
     finally:
         donor.free()
     fmu = make()
-    fmu.refused(fmu.deserialize, data, pattern=r"deserializeFMUState: the state is of another FMU \(token \{")
+    fmu.refused(fmu.deserialize, data, pattern=r"(?i)deserializeFMUState: the state is of another FMU \(token \{")
     check_fresh_run(fmu)
 
 

@@ -232,7 +232,7 @@ def test_strict_build_is_warning_free_and_self_contained(build):
     nm = shutil.which("nm")
     if nm is not None:
         undefined = set(_run([nm, "-u", str(build.dir / "linalg.o")]).stdout.split()) - {"U"}
-        allowed = {"exp", "log", "sqrt", "hypot", "frexp", "ldexp", "fabs", "memcpy", "memset", "memmove"}
+        allowed = {"exp", "log", "atan2", "sqrt", "hypot", "frexp", "ldexp", "fabs", "memcpy", "memset", "memmove"}
         assert undefined <= allowed, undefined - allowed
     # stack: gcc's per-function frames; their sum bounds any call chain (there is no recursion)
     frames = {}

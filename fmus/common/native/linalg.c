@@ -86,13 +86,14 @@ typedef char la_check_kron_fits[(LA_MAX_KRON >= LA_MAX_N) ? 1 : -1];
 
 /* Closed-loop stability margin a Riccati solution must have, relative to the closed-loop spectrum:
  * CARE: max Re(lambda(A - G X)) < -LA_RICCATI_MARGIN * max |lambda(A - G X)|;
- * DARE: max |lambda(A - B K)| < 1 - LA_RICCATI_MARGIN.
+ * DARE: max |lambda(A - B K)| < 1 - LA_RICCATI_MARGIN * min(max |ln lambda(A - B K)|, 1) (schur_margin).
  * Rounding splits a boundary eigenvalue of the Hamiltonian (a Jordan block on the axis) by ~sqrt(eps) =
  * 1.5e-8 times its conditioning; in experiments with critical problems in rounded coordinates the
  * "solutions" found had margins up to a few 1e-7, and 1e-6 refuses 99% of them.  It is far below the
  * margins of the designs this serves: the AUV's control and filter AREs have 5.0e-2 and 3.4e-2, and still
- * 2e-4 with a cheap-control R = 1e-10; its sampled filter has 1 - rho ~ 0.1 h (5e-3 at h = 0.05 s), so
- * the DARE margin bites only for communication steps below ~1e-5 s.  The price: a continuous closed loop
+ * 2e-4 with a cheap-control R = 1e-10; its sampled filter has 1 - rho ~ 0.01 h for the FW-LQG weights'
+ * 0.01 rad/s pole, which the DARE's margin, relative to the sampled spectrum's size, accepts at any h.  The
+ * price: a continuous closed loop
  * with a pole closer to the axis than 1e-6 times its largest pole modulus (a stiff design spanning more
  * than six decades) is refused. */
 #define LA_RICCATI_MARGIN 1e-6
@@ -756,39 +757,49 @@ static void hessenberg(int n, double *a)
     }
 }
 
+/* Running extremes of a spectrum: largest real part, largest modulus, and the largest |ln lambda|
+ * (capped at 1; the size of the spectrum in the discrete-time sense, for the DARE's relative margin). */
+typedef struct {
+    double max_re, max_mod, max_log;
+} Extremes;
+
 /* Record an eigenvalue re + i im in the running extremes. */
-static void note_eig(double re, double im, double *max_re, double *max_mod)
+static void note_eig(double re, double im, Extremes *e)
 {
     double mod = hypot(re, im);
-    if (re > *max_re)
-        *max_re = re;
-    if (mod > *max_mod)
-        *max_mod = mod;
+    double log_size = mod > 0.0 ? hypot(log(mod), atan2(im, re)) : 1.0;
+    if (re > e->max_re)
+        e->max_re = re;
+    if (mod > e->max_mod)
+        e->max_mod = mod;
+    if (log_size > e->max_log)
+        e->max_log = log_size > 1.0 ? 1.0 : log_size;
 }
 
 /* The eigenvalues of the 2 x 2 block [[p, q], [r, s]]. */
-static void note_block(double p, double q, double r, double s, double *max_re, double *max_mod)
+static void note_block(double p, double q, double r, double s, Extremes *e)
 {
     double half = 0.5 * (p - s), w = q * r, disc = half * half + w;
     if (disc >= 0.0) { /* real pair, computed without cancellation */
         double z = half + (half >= 0.0 ? sqrt(disc) : -sqrt(disc));
         double l1 = s + z;
         double l2 = (z != 0.0) ? s - w / z : s;
-        note_eig(l1, 0.0, max_re, max_mod);
-        note_eig(l2, 0.0, max_re, max_mod);
+        note_eig(l1, 0.0, e);
+        note_eig(l2, 0.0, e);
     } else {
-        note_eig(s + half, sqrt(-disc), max_re, max_mod);
+        note_eig(s + half, sqrt(-disc), e);
     }
 }
 
 /* Francis double-shift QR on the upper Hessenberg h (destroyed), eigenvalues only: only the active
  * unreduced window is transformed, since the blocks outside it do not change the spectrum. */
-static int hqr_extremes(int n, double *h, double *max_re, double *max_mod)
+static int hqr_extremes(int n, double *h, Extremes *e)
 {
     const double hnorm = norm_fro(sq(n), h);
     int hi = n - 1, its = 0;
-    *max_re = -DBL_MAX;
-    *max_mod = 0.0;
+    e->max_re = -DBL_MAX;
+    e->max_mod = 0.0;
+    e->max_log = 0.0;
 #define H(i, j) h[(i) * n + (j)]
     while (hi >= 0) {
         int l, k;
@@ -803,13 +814,13 @@ static int hqr_extremes(int n, double *h, double *max_re, double *max_mod)
             }
         }
         if (l == hi) {
-            note_eig(H(hi, hi), 0.0, max_re, max_mod);
+            note_eig(H(hi, hi), 0.0, e);
             hi -= 1;
             its = 0;
             continue;
         }
         if (l == hi - 1) {
-            note_block(H(hi - 1, hi - 1), H(hi - 1, hi), H(hi, hi - 1), H(hi, hi), max_re, max_mod);
+            note_block(H(hi - 1, hi - 1), H(hi - 1, hi), H(hi, hi - 1), H(hi, hi), e);
             hi -= 2;
             its = 0;
             continue;
@@ -891,12 +902,12 @@ static int hqr_extremes(int n, double *h, double *max_re, double *max_mod)
 }
 
 /* Largest real part and largest modulus of the eigenvalues of a (n x n); work holds n x n. */
-static int eig_extremes(int n, const double *a, double *work, double *max_re, double *max_mod)
+static int eig_extremes(int n, const double *a, double *work, Extremes *e)
 {
     memcpy(work, a, sq(n) * sizeof *work);
     balance(n, work);
     hessenberg(n, work);
-    return hqr_extremes(n, work, max_re, max_mod);
+    return hqr_extremes(n, work, e);
 }
 
 /* Hurwitz with the margin max(tol_rel * rho(a), n eps ||a||_F): rounding's part scales with the norm,
@@ -904,28 +915,35 @@ static int eig_extremes(int n, const double *a, double *work, double *max_re, do
  * norm whatever its poles). */
 static int hurwitz_margin(int n, const double *a, double *work, double tol_rel)
 {
-    double max_re, max_mod, margin, floor_tol;
-    int st = eig_extremes(n, a, work, &max_re, &max_mod);
+    Extremes e;
+    double margin, floor_tol;
+    int st = eig_extremes(n, a, work, &e);
     if (st != LA_OK)
         return st;
     floor_tol = (double)n * DBL_EPSILON * norm_fro(sq(n), a);
-    margin = tol_rel * max_mod;
+    margin = tol_rel * e.max_mod;
     if (margin < floor_tol)
         margin = floor_tol;
-    return (max_re < -margin) ? LA_OK : LA_NOT_STABILISING;
+    return (e.max_re < -margin) ? LA_OK : LA_NOT_STABILISING;
 }
 
-/* Schur stable with |lambda| < 1 - max(tol, n eps max(1, ||a||_F)). */
-static int schur_margin(int n, const double *a, double *work, double tol)
+/* Schur stable with |lambda| < 1 - max(tol_rel * min(max |ln lambda|, 1), n eps max(1, ||a||_F)).  The
+ * relative part is the discrete twin of hurwitz_margin's: lambda = e^{s h} maps the continuous margin
+ * Re s < -tol |s|_max to ln|lambda| < -tol |ln lambda|_max, so that a sampled system with slow and fast
+ * poles is judged the same at any sampling step h (a fixed margin of 1 - |lambda| would refuse the
+ * sampled filter of a 0.01 rad/s pole at h < 1e-4 s). */
+static int schur_margin(int n, const double *a, double *work, double tol_rel)
 {
-    double max_re, max_mod, f = norm_fro(sq(n), a), floor_tol;
-    int st = eig_extremes(n, a, work, &max_re, &max_mod);
+    Extremes e;
+    double f = norm_fro(sq(n), a), floor_tol, tol;
+    int st = eig_extremes(n, a, work, &e);
     if (st != LA_OK)
         return st;
     floor_tol = (double)n * DBL_EPSILON * (f > 1.0 ? f : 1.0);
+    tol = tol_rel * e.max_log;
     if (tol < floor_tol)
         tol = floor_tol;
-    return (max_mod < 1.0 - tol) ? LA_OK : LA_NOT_STABILISING;
+    return (e.max_mod < 1.0 - tol) ? LA_OK : LA_NOT_STABILISING;
 }
 
 int la_is_hurwitz(int n, const double *A, LaWorkspace *ws)

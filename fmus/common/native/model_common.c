@@ -332,6 +332,11 @@ Status model_step_checked(ModelInstance *m, double current_communication_point, 
                     current_communication_point, m->time);
         return Error;
     }
+    if (!isfinite(current_communication_point + h)) {
+        model_error(m, "%s: communication step %.17g s from %.17g s ends past the largest finite time",
+                    DO_STEP_NAME(m), h, current_communication_point);
+        return Error;
+    }
     for (size_t i = 0; i < VARIABLE_COUNT; i++) {
         const VariableInfo *info = &variable_table[i];
         if (info->causality == CausalityInput && info->type == TypeFloat64) {
@@ -349,23 +354,29 @@ Status model_step_checked(ModelInstance *m, double current_communication_point, 
 
 /* ---- FMU state ---------------------------------------------------------------------------------- */
 
+#define GETFMUSTATE_NAME(m) ((m)->fmi_version == 2 ? "fmi2GetFMUstate" : "fmi3GetFMUState")
+#define SETFMUSTATE_NAME(m) ((m)->fmi_version == 2 ? "fmi2SetFMUstate" : "fmi3SetFMUState")
+#define FREEFMUSTATE_NAME(m) ((m)->fmi_version == 2 ? "fmi2FreeFMUstate" : "fmi3FreeFMUState")
+#define SERIALIZEFMUSTATE_NAME(m) ((m)->fmi_version == 2 ? "fmi2SerializeFMUstate" : "fmi3SerializeFMUState")
+#define DESERIALIZEFMUSTATE_NAME(m) ((m)->fmi_version == 2 ? "fmi2DeSerializeFMUstate" : "fmi3DeserializeFMUState")
+
 Status model_get_state(ModelInstance *m, SavedState **state)
 {
     if (!state) {
-        model_error(m, "getFMUState: NULL state pointer");
+        model_error(m, "%s: NULL state pointer", GETFMUSTATE_NAME(m));
         return Error;
     }
     SavedState *slot = *state;
     if (slot) {
         if (!model_owns_state(m, slot)) {
-            model_error(m, "getFMUState: the state was not made by this instance");
+            model_error(m, "%s: the state was not made by this instance", GETFMUSTATE_NAME(m));
             return Error;
         }
     } else {
         for (int i = 0; i < MAX_SAVED_STATES && !slot; i++)
             if (!m->saved[i].in_use) slot = &m->saved[i];
         if (!slot) {
-            model_error(m, "getFMUState: all %d FMU state copies are in use; free one first", MAX_SAVED_STATES);
+            model_error(m, "%s: all %d FMU state copies are in use; free one first", GETFMUSTATE_NAME(m), MAX_SAVED_STATES);
             return Error;
         }
     }
@@ -387,7 +398,7 @@ int model_owns_state(const ModelInstance *m, const SavedState *state)
 Status model_set_state(ModelInstance *m, const SavedState *state)
 {
     if (!state || !model_owns_state(m, state)) {
-        model_error(m, "setFMUState: not a state of this instance (or already freed)");
+        model_error(m, "%s: not a state of this instance (or already freed)", SETFMUSTATE_NAME(m));
         return Error;
     }
     m->data = state->data;
@@ -400,7 +411,7 @@ Status model_free_state(ModelInstance *m, SavedState *state)
 {
     if (!state) return OK; /* freeing NULL is allowed */
     if (!model_owns_state(m, state)) {
-        model_error(m, "freeFMUState: not a state of this instance (or already freed)");
+        model_error(m, "%s: not a state of this instance (or already freed)", FREEFMUSTATE_NAME(m));
         return Error;
     }
     state->in_use = 0;
@@ -426,11 +437,11 @@ size_t model_serialized_size(void) { return HEADER_SIZE + sizeof(ModelData); }
 Status model_serialize(ModelInstance *m, const SavedState *state, unsigned char *bytes, size_t size)
 {
     if (!state || !model_owns_state(m, state)) {
-        model_error(m, "serializeFMUState: not a state of this instance");
+        model_error(m, "%s: not a state of this instance", SERIALIZEFMUSTATE_NAME(m));
         return Error;
     }
     if (!bytes || size != model_serialized_size()) {
-        model_error(m, "serializeFMUState: buffer of %lu bytes, the state needs %lu", (unsigned long)size,
+        model_error(m, "%s: buffer of %lu bytes, the state needs %lu", SERIALIZEFMUSTATE_NAME(m), (unsigned long)size,
                     (unsigned long)model_serialized_size());
         return Error;
     }
@@ -449,11 +460,11 @@ Status model_serialize(ModelInstance *m, const SavedState *state, unsigned char 
 Status model_deserialize(ModelInstance *m, const unsigned char *bytes, size_t size, SavedState **state)
 {
     if (!bytes || !state) {
-        model_error(m, "deserializeFMUState: NULL bytes or state pointer");
+        model_error(m, "%s: NULL bytes or state pointer", DESERIALIZEFMUSTATE_NAME(m));
         return Error;
     }
     if (size != model_serialized_size()) {
-        model_error(m, "deserializeFMUState: %lu bytes given, a state of this FMU is %lu bytes", (unsigned long)size,
+        model_error(m, "%s: %lu bytes given, a state of this FMU is %lu bytes", DESERIALIZEFMUSTATE_NAME(m), (unsigned long)size,
                     (unsigned long)model_serialized_size());
         return Error;
     }
@@ -463,17 +474,17 @@ Status model_deserialize(ModelInstance *m, const unsigned char *bytes, size_t si
     memcpy(token, bytes + 16, TOKEN_FIELD);
     token[TOKEN_FIELD - 1] = '\0';
     if (memcmp(bytes, "AUVS", 4) != 0 || header[1] != 0x01020304u) {
-        model_error(m, "deserializeFMUState: not a serialised state of this FMU (bad magic or byte order)");
+        model_error(m, "%s: not a serialised state of this FMU (bad magic or byte order)", DESERIALIZEFMUSTATE_NAME(m));
         return Error;
     }
     if (header[0] != MODEL_STATE_VERSION || header[2] != sizeof(ModelData)) {
-        model_error(m, "deserializeFMUState: state layout version %u (%u bytes), this FMU has version %u (%lu bytes)",
+        model_error(m, "%s: state layout version %u (%u bytes), this FMU has version %u (%lu bytes)", DESERIALIZEFMUSTATE_NAME(m),
                     (unsigned)header[0], (unsigned)header[2], (unsigned)MODEL_STATE_VERSION,
                     (unsigned long)sizeof(ModelData));
         return Error;
     }
     if (strcmp(token, INSTANTIATION_TOKEN) != 0) {
-        model_error(m, "deserializeFMUState: the state is of another FMU (token %s)", token);
+        model_error(m, "%s: the state is of another FMU (token %s)", DESERIALIZEFMUSTATE_NAME(m), token);
         return Error;
     }
     double time;
@@ -482,19 +493,19 @@ Status model_deserialize(ModelInstance *m, const unsigned char *bytes, size_t si
     memcpy(kind, bytes + 88, sizeof kind);
     int known = StateInstantiated | StateInitializationMode | StateStepMode | StateTerminated;
     if (!isfinite(time) || !(kind[0] & known) || (kind[0] & (kind[0] - 1)) != 0) {
-        model_error(m, "deserializeFMUState: corrupt state (time %g, interface state %d)", time, (int)kind[0]);
+        model_error(m, "%s: corrupt state (time %g, interface state %d)", DESERIALIZEFMUSTATE_NAME(m), time, (int)kind[0]);
         return Error;
     }
     SavedState *slot = *state;
     if (slot && !model_owns_state(m, slot)) {
-        model_error(m, "deserializeFMUState: the state to overwrite was not made by this instance");
+        model_error(m, "%s: the state to overwrite was not made by this instance", DESERIALIZEFMUSTATE_NAME(m));
         return Error;
     }
     if (!slot) {
         for (int i = 0; i < MAX_SAVED_STATES && !slot; i++)
             if (!m->saved[i].in_use) slot = &m->saved[i];
         if (!slot) {
-            model_error(m, "deserializeFMUState: all %d FMU state copies are in use; free one first", MAX_SAVED_STATES);
+            model_error(m, "%s: all %d FMU state copies are in use; free one first", DESERIALIZEFMUSTATE_NAME(m), MAX_SAVED_STATES);
             return Error;
         }
     }
@@ -504,7 +515,7 @@ Status model_deserialize(ModelInstance *m, const unsigned char *bytes, size_t si
         if (variable_table[i].type == TypeString)
             ((char *)&slot->data.v + variable_table[i].offset)[STRING_CAPACITY - 1] = '\0';
     if (!model_validate_hidden(&slot->data)) {
-        model_error(m, "deserializeFMUState: corrupt state (the hidden state fails its checks)");
+        model_error(m, "%s: corrupt state (the hidden state fails its checks)", DESERIALIZEFMUSTATE_NAME(m));
         return Error;
     }
     slot->time = time;

@@ -73,8 +73,8 @@ Status model_exit_initialization(ModelInstance *m)
     }
     int mode = auv_estimator_mode(v->estimator_mode);
     if (mode < 0) {
-        model_error(m, "invalid parameter: estimator mode '%s' is not one of linear, paper_ekf, full_ekf",
-                    v->estimator_mode);
+        model_error(m, "invalid parameter: controller parameter estimator_mode='%s' is not one of linear, paper_ekf, "
+                       "full_ekf", v->estimator_mode);
         return Error;
     }
     if (!(isfinite(v->beta_max) && v->beta_max > 0.0)) {
