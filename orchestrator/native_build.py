@@ -356,18 +356,19 @@ def fmi_headers() -> Path:
     return Path(fmpy.__file__).parent / "c-code"
 
 
-def component_sources(component: str, fmi_version: int) -> dict[str, bytes]:
+def component_sources(component: str, fmi_version: int, model_dir: Path | None = None) -> dict[str, bytes]:
     """``{file name: bytes}`` of everything the FMU's binary is compiled from (flat, as in ``sources/``).
 
     Every header of fmus/common/native/, the FMI layer, model_common.c and the
     spec's common sources, and every file of the component's own
-    ``native/`` folder; ``variables.h`` is generated, its token a digest of the rest.
+    ``native/`` folder (or ``model_dir``: another model with the same variables, e.g. the benchmark's
+    do-nothing floor); ``variables.h`` is generated, its token a digest of the rest.
     """
     spec = NATIVE_SPECS[component]
     files = {path.name: path.read_bytes() for path in sorted(COMMON_DIR.glob("*.h"))}
     for name in (FMI_LAYER[fmi_version], "model_common.c", *spec.common_sources):
         files[name] = (COMMON_DIR / name).read_bytes()
-    for path in sorted(own_dir(component).iterdir()):
+    for path in sorted(Path(model_dir or own_dir(component)).iterdir()):
         if path.suffix in (".c", ".h"):
             if path.name in files:
                 raise ValueError(f"{path}: the name {path.name} is taken by a shared source")
@@ -389,9 +390,9 @@ def token_of(sources: dict[str, bytes]) -> str:
     raise ValueError("variables.h has no INSTANTIATION_TOKEN")
 
 
-def c_files(component: str, fmi_version: int) -> list[str]:
+def c_files(component: str, fmi_version: int, model_dir: Path | None = None) -> list[str]:
     """The translation units of the FMU, in compile order."""
-    own = sorted(p.name for p in own_dir(component).glob("*.c"))
+    own = sorted(p.name for p in Path(model_dir or own_dir(component)).glob("*.c"))
     return [FMI_LAYER[fmi_version], "model_common.c", *NATIVE_SPECS[component].common_sources, *own]
 
 
@@ -432,18 +433,21 @@ def _write_zip(dest: Path, members: dict[str, bytes]) -> None:
         raise
 
 
-def build_native_fmu(component: str, fmi_version: int, dest: Path, windows: bool | None = None) -> Path:
+def build_native_fmu(component: str, fmi_version: int, dest: Path, windows: bool | None = None,
+                     model_dir: Path | None = None) -> Path:
     """Build the native ``component`` FMU for FMI ``fmi_version`` (2 or 3) at ``dest``; returns ``dest``.
 
     ``windows``: also cross-compile the win64 binary (default: when ``x86_64-w64-mingw32-gcc`` is found).
+    ``model_dir``: compile that folder's config.h and model.c instead of the component's own (the same
+    variables, other equations).
     """
     dest = Path(dest)
-    sources = component_sources(component, fmi_version)
+    sources = component_sources(component, fmi_version, model_dir)
     token = token_of(sources)
     identifier = NATIVE_SPECS[component].identifier
     description = NATIVE_SPECS[component].description
     variables = native_variables(component)
-    compiled = c_files(component, fmi_version)
+    compiled = c_files(component, fmi_version, model_dir)
     members = {f"sources/{name}": data for name, data in sources.items()}
     if fmi_version == 2:
         members["modelDescription.xml"] = model_description_fmi2(
