@@ -364,7 +364,16 @@ def test_build_verb_writes_the_fmus_and_system_ssp(tmp_path, capsys):
     system = tmp_path / "out" / "system.ssp"
     assert f"wrote {system}" in printed
     assert read_model_description(str(system)).coSimulation.modelIdentifier == "AuvSystem"
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["fmus", "system.ssp"]  # no temp files left
+    from orchestrator.native_build import native_components, native_fmu_names
+
+    native = {name for c in native_components() for name in native_fmu_names(c).values()}
+    assert {p.name for p in (tmp_path / "out" / "native").iterdir()} == native
+    for name in native:
+        assert f"wrote {tmp_path / 'out' / 'native' / name}" in printed
+    expected = ["fmus", "native", "system.ssp"]
+    if set(COMPONENTS) <= set(native_components()):
+        expected.insert(2, "system-native.ssp")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == expected  # no temp files left
 
 
 def test_build_verb_refuses_an_output_dir_that_is_a_file(tmp_path, capsys):
