@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -739,3 +740,27 @@ def test_archives_carry_their_sources_and_a_windows_binary(native_fmus):
             assert f"sources/{source}" in names, (key, source)
         if shutil.which("x86_64-w64-mingw32-gcc"):
             assert any(n.endswith("auv_plant.dll") for n in names), key
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+@pytest.mark.parametrize("key", ["plant", "plant_fmi3"])
+def test_fmpy_source_build_gives_identical_results(native_fmus, floor_csv, key, tmp_path):
+    from fmpy.build import build_platform_binary
+
+    unzipdir = tmp_path / "unzipped"
+    with zipfile.ZipFile(native_fmus[key]) as zf:
+        zf.extractall(unzipdir)
+    shutil.rmtree(unzipdir / "binaries")
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(unzipdir, build_dir=tmp_path / "cmake")
+    rebuilt = tmp_path / f"rebuilt_{key}.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as zf:
+        for path in sorted(unzipdir.rglob("*")):
+            if path.is_file():
+                zf.write(path, path.relative_to(unzipdir).as_posix())
+    for name in ("csv", "outliers", "random"):
+        worst = differences(rebuilt, _case(name, floor_csv), steps=150)
+        if platform.machine() in ("x86_64", "AMD64"):  # no FMA in the baseline: the very same numbers
+            assert max(worst.values()) == 0.0, (name, worst)
+        else:
+            _assert_equal(worst, name)
