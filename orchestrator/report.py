@@ -38,9 +38,11 @@ from auv_cosim.atomic import write_atomically
 from auv_cosim.metrics import DEFAULT_BAND, METRIC_UNITS, run_metrics
 from auv_cosim.scenarios import DEFAULT_DIRECTORY, load_scenarios
 
+from .resources import reference_dir
+
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUTPUT = os.path.join(REPO_ROOT, "build", "report")
-REFERENCE_DIRECTORY = os.path.join(REPO_ROOT, "tests", "reference")
+REFERENCE_DIRECTORY = str(reference_dir())  # tests/reference of the checkout (orchestrator/resources.py)
 
 #: Default run settings (CONTRIBUTING-HELPERS: not in the SSV files).
 DEFAULT_STOP_TIME = 100.0
@@ -90,7 +92,8 @@ DEFAULT_SSP = os.path.join(REPO_ROOT, "build", "system.ssp")
 
 
 def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP,
-             cosim: bool = False, ssp_path: str = DEFAULT_SSP) -> dict:
+             cosim: bool = False, ssp_path: str = DEFAULT_SSP, replace: dict | None = None,
+             extracted=None) -> dict:
     """One closed-loop run of a scenario's parameter sets; ``{"time": ..., signal: ...}`` arrays.
 
     ``cosim=False`` uses the in-process reference loop
@@ -100,6 +103,13 @@ def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = D
     so nothing of the SSP's default scenario leaks in.  A run stopped by a
     collision raises :class:`auv_cosim.faults.RunStopped` (reference loop: with
     ``.results`` up to that instant).
+
+    ``replace`` (co-simulation only): ``{component: FMU path}`` run in place of
+    the SSP's components (:func:`orchestrator.master.replace_components`); a
+    replaced component gets exactly the parameters ``values[component]``
+    (it may not have every schema parameter), the others every schema
+    parameter.  ``extracted``: an :class:`orchestrator.master.ExtractedFmus`
+    whose unzipped SSP and FMUs the run reuses.
     """
     if cosim:
         from auv_cosim.parameters import coerce
@@ -108,13 +118,16 @@ def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = D
         from auv_cosim.faults import RunStopped
         from orchestrator.errors import CollisionError
 
+        replace = replace or {}
         start_values = [(f"{c}.{p}", v) for c in ("plant", "estimator", "controller")
-                        for p, v in coerce(c, values[c]).items()]
+                        for p, v in (values[c] if c in replace else coerce(c, values[c])).items()]
+        if extracted is not None:
+            ssp_path = extracted.ssp(ssp_path)
         with tempfile.TemporaryDirectory(prefix="auv_report_") as tmp:
             csv_path = os.path.join(tmp, "run.csv")  # streamed, so a collision keeps the rows up to it
             try:
                 result = run_ssp(ssp_path, start_values=start_values, stop_time=stop_time, step_size=step,
-                                 output_file=csv_path, progress=False)
+                                 output_file=csv_path, progress=False, replace=replace, extracted=extracted)
             except CollisionError as exc:
                 with open(csv_path + ".partial") as fh:
                     header = fh.readline().strip().split(",")
@@ -693,21 +706,78 @@ def read_reference(directory: str, name: str) -> tuple[dict, dict]:
     return opts, {h: data[:, i] for i, h in enumerate(header)}
 
 
-def reference_mismatch(results: dict, reference: dict, reltol: float) -> list[str]:
-    """Columns where |run - reference| > reltol (1 + max|reference column|), with the worst sample."""
+@dataclass(frozen=True)
+class SignalDeviation:
+    """The largest difference of one signal from its stored reference, and the tolerance it is held to."""
+
+    signal: str
+    difference: float  #: |run - reference| at the worst sample (the signal's unit); nan when the run is NaN
+    tolerance: float  #: reltol (1 + max|reference|), same unit
+    time: float  #: s, time of the worst sample
+    within: bool  #: every sample within the tolerance
+
+    @property
+    def ratio(self) -> float:
+        """difference / tolerance: the measure by which signals of different units are ranked (inf for NaN)."""
+        if not math.isfinite(self.difference):
+            return math.inf
+        return self.difference / self.tolerance if self.tolerance > 0.0 else math.inf
+
+    def describe(self) -> str:
+        return f"{self.signal}: |diff| {self.difference:.3g} > {self.tolerance:.3g} at t={self.time:g} s"
+
+
+def reference_deviations(results: dict, reference: dict, reltol) -> tuple[list[SignalDeviation], str | None]:
+    """Each reference column's largest |run - reference| over the samples both have, and a grid mismatch.
+
+    Parameters
+    ----------
+    results : dict of arrays
+        The run, ``"time"`` and at least the reference's columns, at a step
+        that divides the reference's interval.
+    reference : dict of arrays
+        A stored reference (:func:`read_reference`).
+    reltol : float or mapping
+        Relative tolerance, one for all columns or ``{column: reltol}``; a
+        column is held to ``reltol (1 + max|reference column|)``.
+
+    Returns
+    -------
+    (deviations, grid)
+        One :class:`SignalDeviation` per reference column, in its order,
+        compared over the common leading samples; ``grid`` is ``None`` when the
+        run has the reference's time grid, else one line saying how they
+        differ (e.g. the run stopped at a collision the reference does not have).
+    """
     interval = float(reference["time"][1] - reference["time"][0])
     run = downsample(results, interval, [c for c in reference if c != "time"])
-    bad = []
+    n = min(run["time"].size, reference["time"].size)
+    grid = None
     if run["time"].shape != reference["time"].shape or not np.allclose(run["time"], reference["time"], atol=1e-9):
-        return [f"time grid differs: {run['time'].size} rows to t={run['time'][-1]:g} s, reference "
-                f"{reference['time'].size} rows to t={reference['time'][-1]:g} s"]
+        grid = (f"time grid differs: {run['time'].size} rows to t={run['time'][-1]:g} s, reference "
+                f"{reference['time'].size} rows to t={reference['time'][-1]:g} s")
+        if not np.allclose(run["time"][:n], reference["time"][:n], atol=1e-9):
+            return [], grid
+    deviations = []
     for c, ref in reference.items():
-        tol = reltol * (1.0 + float(np.max(np.abs(ref))))
-        err = np.abs(run[c] - ref)
-        if not np.all(err <= tol):  # also catches nan
-            k = int(np.nanargmax(err)) if np.any(np.isfinite(err)) else 0
-            bad.append(f"{c}: |diff| {err[k]:.3g} > {tol:.3g} at t={reference['time'][k]:g} s")
-    return bad
+        if c == "time":
+            continue
+        tolerance = (reltol[c] if hasattr(reltol, "keys") else reltol) * (1.0 + float(np.max(np.abs(ref))))
+        err = np.abs(run[c][:n] - ref[:n])
+        within = bool(np.all(err <= tolerance))  # also catches nan
+        bad = np.flatnonzero(~np.isfinite(err))
+        k = int(bad[0]) if bad.size else int(np.argmax(err))  # a NaN is the worst, from its first sample on
+        worst = math.nan if bad.size else float(err[k])
+        deviations.append(SignalDeviation(c, worst, tolerance, float(reference["time"][k]), within))
+    return deviations, grid
+
+
+def reference_mismatch(results: dict, reference: dict, reltol: float) -> list[str]:
+    """Columns where |run - reference| > reltol (1 + max|reference column|), with the worst sample."""
+    deviations, grid = reference_deviations(results, reference, reltol)
+    if grid is not None:
+        return [grid]
+    return [d.describe() for d in deviations if not d.within]
 
 
 def regenerate_references(directory: str = REFERENCE_DIRECTORY, scenario_dir: str = DEFAULT_DIRECTORY,
