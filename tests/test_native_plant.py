@@ -507,6 +507,8 @@ BAD_FILES = {
     "second_header": b"x,z\n0,1\nx,z\n",
     "underscore": b"x,z\n0,1\n1,2\n2,3\n1__0,4\n",
     "tab_and_cr": b"x,z\r0,1\r1,\t2\r2,3\r3,4,\r",
+    "multiline_quoted_row": b'x,z\n"0\n",1\n1,2\n2,3\n3,4\n5,4,3\n',
+    "doubled_quotes": b'x,z\n0,1\n1,2\n2,3\n"3""",4\n',
 }
 
 GOOD_FILES = {
@@ -514,7 +516,10 @@ GOOD_FILES = {
     "no_header_cr_lf_mixed": b"-5,1\r\n1.,2\r3,-.5\n4,+1E1",
     "comments_between": b"0,0\n#,skip\n1,1\n  # also\n2,0\n3,1\n",
     "non_ascii_header": "x (m),z (m) — positive down\n0,0\n1,1\n2,0\n3,1\n".encode(),
-    "inf_header_is_data_error": b"0,0\n1,1\n2,0\n3,1\n",
+    "plain_numbers": b"0,0\n1,1\n2,0\n3,1\n",
+    "unicode_spaces": "x,z\n0,0\n\u00a01.5\u2003, 1\n\u30002,0\x1c\n3,1\n".encode(),
+    "bom_drops_the_first_row": b"\xef\xbb\xbf0,1\n1,2\n2,3\n3,4\n4,5\n",
+    "multiline_quoted_cell": b'x,z\n"0\n",1\n1,2\n2,3\n3,4\n',
 }
 
 
