@@ -22,6 +22,7 @@ same sources give the same instantiation token and the same archive bytes.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import math
@@ -30,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,11 +107,21 @@ class NativeVariable:
     description: str
 
 
+_INTERFACE_LOCK = threading.Lock()  # _interface edits sys.path; build_native_fmus builds in threads
+
+
+@functools.lru_cache(maxsize=None)
 def _interface(component: str):
-    """(inputs, outputs) of the pythonfmu FMU's slave class: ``(name, unit, description, start)`` tuples."""
+    """(inputs, outputs, start values) of the pythonfmu FMU's slave class (imported once per process).
+
+    inputs, outputs: ``(name, unit, description, start)`` tuples; start values:
+    ``{name: value}`` of the slave's ``start_values`` (an input's may differ
+    from its tuple's: the plant's ``nu`` starts at the surge trim).
+    """
     from orchestrator.fmu_build import FMU_SCRIPTS, FMU_SOURCES
 
     common = str(FMU_SOURCES / "common")
+    _INTERFACE_LOCK.acquire()
     added = common not in sys.path
     if added:
         sys.path.insert(0, common)
@@ -122,10 +134,15 @@ def _interface(component: str):
 
         classes = [c for c in vars(module).values()
                    if isinstance(c, type) and issubclass(c, ComponentSlave) and c is not ComponentSlave]
-        return classes[0].inputs, classes[0].outputs
+        import auv_cosim.parameters  # noqa: F401  (start_values reads lib.parameters and lib.vehicle)
+        import auv_cosim.vehicle  # noqa: F401
+
+        slave = classes[0]
+        return slave.inputs, slave.outputs, slave.start_values(sys.modules["auv_cosim"])
     finally:
         if added:
             sys.path.remove(common)
+        _INTERFACE_LOCK.release()
 
 
 def native_variables(component: str) -> list[NativeVariable]:
@@ -142,9 +159,9 @@ def native_variables(component: str) -> list[NativeVariable]:
     for name, typ, default, unit, description in SCHEMAS[component]:
         variables.append(NativeVariable(name, len(variables), types[typ], "parameter", "fixed", default,
                                         (unit or "1") if typ is float else "", description))
-    inputs, outputs = _interface(component)
-    for name, unit, description, start in inputs:
-        variables.append(NativeVariable(name, len(variables), "Float64", "input", "continuous", float(start),
+    inputs, outputs, starts = _interface(component)
+    for name, unit, description, _start in inputs:
+        variables.append(NativeVariable(name, len(variables), "Float64", "input", "continuous", float(starts[name]),
                                         unit or "1", description))
     for name, unit, description, _start in outputs:
         variables.append(NativeVariable(name, len(variables), "Float64", "output", "continuous", None,
@@ -396,15 +413,7 @@ def c_files(component: str, fmi_version: int, model_dir: Path | None = None) -> 
     return [FMI_LAYER[fmi_version], "model_common.c", *NATIVE_SPECS[component].common_sources, *own]
 
 
-def compile_binary(source_dir: Path, out: Path, files: list[str], compiler: str = "", windows: bool = False) -> None:
-    """Compile ``files`` of ``source_dir`` into the shared library ``out`` with the project's CFLAGS.
-
-    Raises :class:`NativeBuildError` with the compiler's output when it fails or prints anything.
-    """
-    compiler = compiler or os.environ.get("CC") or "gcc"
-    command = [compiler, *CFLAGS, "-shared", "-o", str(out), f"-I{source_dir}", f"-I{fmi_headers()}",
-               *[str(source_dir / f) for f in files]]
-    command += ["-static-libgcc"] if windows else ["-lm"]
+def _run_compiler(command: list[str], compiler: str) -> None:
     try:
         done = subprocess.run(command, capture_output=True, text=True, timeout=300)
     except FileNotFoundError:
@@ -412,6 +421,44 @@ def compile_binary(source_dir: Path, out: Path, files: list[str], compiler: str 
     output = (done.stdout + done.stderr).strip()
     if done.returncode != 0 or output:
         raise NativeBuildError(f"{' '.join(command)} failed:\n{output}")
+
+
+def _preprocessed(compiler: str, includes: list[str], source: Path) -> bytes:
+    """The preprocessed text of ``source``: the key of its object (it changes with every header it includes)."""
+    done = subprocess.run([compiler, *CFLAGS, "-E", "-P", *includes, str(source)], capture_output=True, timeout=120)
+    if done.returncode != 0:
+        raise NativeBuildError(f"{compiler} -E {source.name} failed:\n{done.stderr.decode(errors='replace')}")
+    return done.stdout
+
+
+def compile_binary(source_dir: Path, out: Path, files: list[str], compiler: str = "", windows: bool = False,
+                   object_cache: Path | None = None) -> None:
+    """Compile ``files`` of ``source_dir`` into the shared library ``out`` with the project's CFLAGS.
+
+    Each file is compiled to an object, then linked.  ``object_cache``: a
+    directory of objects keyed by the compiler, the flags, the file and every
+    header of ``source_dir``, so that the FMUs of one build compile a shared
+    source (linalg.c, the kernels) once per platform, not once per FMU.
+    Raises :class:`NativeBuildError` with the compiler's output when it fails or prints anything.
+    """
+    compiler = compiler or os.environ.get("CC") or "gcc"
+    includes = [f"-I{source_dir}", f"-I{fmi_headers()}"]
+    objects = []
+    with tempfile.TemporaryDirectory(prefix="auv_native_objects_") as tmp:
+        for name in files:
+            key = hashlib.sha256(f"{compiler}\0{' '.join(CFLAGS)}\0{name}\0".encode()
+                                 + _preprocessed(compiler, includes, source_dir / name)).hexdigest()[:32]
+            cached = Path(object_cache or tmp) / f"{Path(name).stem}-{key}.o"
+            if not cached.is_file():
+                staged = Path(tmp) / f"{Path(name).stem}-{key}.{threading.get_ident()}.o"
+                _run_compiler([compiler, *CFLAGS, "-c", "-o", str(staged), *includes, str(source_dir / name)],
+                              compiler)
+                os.replace(staged, cached)  # whole or not at all, also for a build in another thread
+            objects.append(str(cached))
+        # no link time stamp, no image base hashed from the (temporary) output path, no COFF symbol table
+        windows_flags = ["-static-libgcc", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base", "-s"]
+        link = [compiler, "-shared", "-o", str(out), *objects] + (windows_flags if windows else ["-lm"])
+        _run_compiler(link, compiler)
 
 
 def _write_zip(dest: Path, members: dict[str, bytes]) -> None:
@@ -434,12 +481,12 @@ def _write_zip(dest: Path, members: dict[str, bytes]) -> None:
 
 
 def build_native_fmu(component: str, fmi_version: int, dest: Path, windows: bool | None = None,
-                     model_dir: Path | None = None) -> Path:
+                     model_dir: Path | None = None, object_cache: Path | None = None) -> Path:
     """Build the native ``component`` FMU for FMI ``fmi_version`` (2 or 3) at ``dest``; returns ``dest``.
 
     ``windows``: also cross-compile the win64 binary (default: when ``x86_64-w64-mingw32-gcc`` is found).
     ``model_dir``: compile that folder's config.h and model.c instead of the component's own (the same
-    variables, other equations).
+    variables, other equations).  ``object_cache``: see :func:`compile_binary`.
     """
     dest = Path(dest)
     sources = component_sources(component, fmi_version, model_dir)
@@ -466,11 +513,11 @@ def build_native_fmu(component: str, fmi_version: int, dest: Path, windows: bool
         for name, data in sources.items():
             (source_dir / name).write_bytes(data)
         binary = Path(tmp) / f"{identifier}.so"
-        compile_binary(source_dir, binary, compiled)
+        compile_binary(source_dir, binary, compiled, object_cache=object_cache)
         members[f"binaries/{platform_dirs['linux']}/{identifier}.so"] = binary.read_bytes()
         if windows:
             dll = Path(tmp) / f"{identifier}.dll"
-            compile_binary(source_dir, dll, compiled, compiler=MINGW, windows=True)
+            compile_binary(source_dir, dll, compiled, compiler=MINGW, windows=True, object_cache=object_cache)
             members[f"binaries/{platform_dirs['windows']}/{identifier}.dll"] = dll.read_bytes()
     _write_zip(dest, members)
     return dest
@@ -482,9 +529,19 @@ def native_fmu_names(component: str) -> dict[int, str]:
 
 
 def build_native_fmus(out_dir: Path) -> dict[str, Path]:
-    """Every native FMU into ``out_dir``: ``{file stem: path}`` (``controller``, ``controller_fmi3``)."""
-    built = {}
-    for component in native_components():
-        for version, name in native_fmu_names(component).items():
-            built[Path(name).stem] = build_native_fmu(component, version, Path(out_dir) / name)
-    return built
+    """Every native FMU into ``out_dir``: ``{file stem: path}`` (``plant``, ``plant_fmi3``, ``estimator``, ...).
+
+    The FMUs are compiled side by side (one thread per core waiting on its compiler), in the loop's order.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    # FMI 2.0 builds first: the FMI 3.0 ones then find every shared object in the cache
+    jobs = [(component, version, Path(out_dir) / native_fmu_names(component)[version])
+            for version in (2, 3) for component in native_components()]
+    with tempfile.TemporaryDirectory(prefix="auv_native_cache_") as cache, \
+            ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+        futures = [pool.submit(build_native_fmu, component, version, dest, object_cache=Path(cache))
+                   for component, version, dest in jobs]
+        built = {dest.stem: future.result() for (_c, _v, dest), future in zip(jobs, futures)}
+    return {stem: built[stem] for component in native_components()
+            for stem in (Path(name).stem for name in native_fmu_names(component).values())}

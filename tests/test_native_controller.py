@@ -234,10 +234,10 @@ def test_archives_carry_their_sources(native_fmus):
 def test_the_build_is_deterministic(native_fmus, tmp_path):
     from orchestrator.native_build import build_native_fmu
 
-    again = build_native_fmu("controller", 2, tmp_path / "controller.fmu")
-    with zipfile.ZipFile(again) as a, zipfile.ZipFile(native_fmus["controller"]) as b:
-        assert {n: a.read(n) for n in a.namelist() if not n.startswith("binaries/")} == \
-               {n: b.read(n) for n in b.namelist() if not n.startswith("binaries/")}
+    # sources, model description, token and binaries (linux64, and win64 with mingw-w64): the same bytes
+    first = build_native_fmu("controller", 2, tmp_path / "first" / "controller.fmu")
+    again = build_native_fmu("controller", 2, tmp_path / "again" / "controller.fmu")
+    assert first.read_bytes() == again.read_bytes()
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")

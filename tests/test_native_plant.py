@@ -698,8 +698,6 @@ def test_interface_equals_the_pythonfmu_plant(native_fmus, built_fmus):
                                                                                       v.unit), name
 
 
-@pytest.mark.xfail(strict=True, reason="orchestrator/native_build.py (native_variables) takes the inputs' start "
-                                       "from AuvPlant.inputs (0.0), not AuvPlant.start_values (the surge trim)")
 def test_the_nu_start_is_the_pythonfmu_plants(native_fmus, built_fmus):
     native = _scalar_variables(native_fmus["plant"])
     python = _scalar_variables(built_fmus["plant"])
