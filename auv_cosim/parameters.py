@@ -50,6 +50,9 @@ CONTROLLER_SCHEMA = (
     + _schema(GatingParams)
 )
 
+#: The FMI 2.0 Integer range (fmi2Integer is a 32-bit int): every path refuses an int parameter outside it.
+INTEGER_MIN, INTEGER_MAX = -(2**31), 2**31 - 1
+
 SCHEMAS = {"plant": PLANT_SCHEMA, "estimator": ESTIMATOR_SCHEMA, "controller": CONTROLLER_SCHEMA}
 
 
@@ -73,12 +76,17 @@ def coerce(component: str, values: dict) -> dict:
             if typ is int:
                 if isinstance(value, str) or float(value) != int(float(value)):
                     raise ValueError
-                value = int(float(value))
+                value = int(value) if isinstance(value, int) else int(float(value))
+                if not INTEGER_MIN <= value <= INTEGER_MAX:  # an FMU's fmi2Integer would cut it silently
+                    raise ValueError(f"{component} parameter {name}={value!r} is outside the FMI Integer range "
+                                     f"[{INTEGER_MIN}, {INTEGER_MAX}]")
             elif typ is float:
                 value = float(value)
             else:
                 value = str(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError) as exc:
+            if "FMI Integer range" in str(exc):
+                raise
             raise ValueError(f"{component} parameter {name}={value!r} is not a valid {typ.__name__}") from None
         out[name] = value
     return out

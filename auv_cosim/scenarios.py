@@ -22,6 +22,47 @@ _TYPES = {"Real": float, "Integer": int, "Boolean": lambda s: int(s.strip().lowe
 DEFAULT_DIRECTORY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "ssp", "scenarios")
 
 
+#: Largest SSV file read (bytes): a parameter set is a few kB.
+MAX_SSV_BYTES = 16 * 2**20
+
+
+def _parse_untrusted(path: str):
+    """The root element of an XML file that may come from anyone: a regular file of at most
+    :data:`MAX_SSV_BYTES`, without a DOCTYPE or entity declaration (how external entities and entity
+    expansion bombs get in; expat sees them before ElementTree builds anything).  ``ValueError`` otherwise."""
+    import stat
+    import xml.parsers.expat
+
+    try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{path}: cannot read SSV file: not a regular file (a FIFO or a device?)")
+        if info.st_size > MAX_SSV_BYTES:
+            raise ValueError(f"{path}: cannot read SSV file: {info.st_size} bytes, at most {MAX_SSV_BYTES}")
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_SSV_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read SSV file: {exc}") from None
+
+    def refuse(*_args):
+        raise ValueError("DOCTYPE")
+
+    check = xml.parsers.expat.ParserCreate()
+    check.StartDoctypeDeclHandler = refuse
+    check.EntityDeclHandler = refuse
+    try:
+        check.Parse(data, True)
+    except ValueError:
+        raise ValueError(f"{path}: cannot read SSV file: a DOCTYPE or entity declaration; DTDs and entities are "
+                         "not allowed") from None
+    except xml.parsers.expat.ExpatError as exc:
+        raise ValueError(f"{path}: cannot read SSV file: {exc}") from None
+    try:
+        return ET.fromstring(data)
+    except ET.ParseError as exc:
+        raise ValueError(f"{path}: cannot read SSV file: {exc}") from None
+
+
 def read_ssv(path: str) -> tuple[str, str, dict]:
     """Parse one SSV file.
 
@@ -39,10 +80,7 @@ def read_ssv(path: str) -> tuple[str, str, dict]:
         value element.  Unknown *parameter* names are caught by
         :func:`auv_cosim.parameters.coerce`, which :func:`validate` applies.
     """
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise ValueError(f"{path}: cannot read SSV file: {exc}") from None
+    root = _parse_untrusted(path)
     if root.tag != f"{{{SSV_NS}}}ParameterSet":
         raise ValueError(f"{path}: root element is {root.tag!r}, expected ssv:ParameterSet")
     name = root.get("name") or os.path.splitext(os.path.basename(path))[0]

@@ -296,6 +296,9 @@ class SplineFloor(_FromValueAndDerivatives):
     #: per interval (c3, c2, c1, c0): z = ((c3 t + c2) t + c1) t + c0, t = x - x_i.
     pieces: tuple = field(init=False, repr=False, compare=False)
     ends: tuple = field(init=False, repr=False, compare=False)
+    #: max |z''| (1/m), computed once: the altimeter asks for it at every step, and a pass over the
+    #: pieces made each step O(N) (a 1e5-point floor: 0.2 s a step)
+    _curvature_bound: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         import numpy as np
@@ -309,6 +312,10 @@ class SplineFloor(_FromValueAndDerivatives):
             self, "ends", (x0, float(self.z_points[0]), float(spline(x0, 1)), xn, float(self.z_points[-1]),
                            float(spline(xn, 1)))
         )
+        # z'' is linear on each piece, so its extremes are at the knots.
+        width = np.diff(np.asarray(self.x, float))
+        bound = np.maximum(np.abs(2.0 * c[1]), np.abs(6.0 * c[0] * width + 2.0 * c[1]))
+        object.__setattr__(self, "_curvature_bound", float(np.max(bound)))
 
     @classmethod
     def from_csv(cls, path: str) -> "SplineFloor":
@@ -318,9 +325,7 @@ class SplineFloor(_FromValueAndDerivatives):
 
     @property
     def curvature_bound(self) -> float:
-        # z'' is linear on each piece, so its extremes are at the knots.
-        return max(max(abs(2.0 * c2), abs(6.0 * c3 * (b - a) + 2.0 * c2))
-                   for (c3, c2, _c1, _c0), a, b in zip(self.pieces, self.x, self.x[1:]))
+        return self._curvature_bound
 
     def z_dz_d2z(self, x: float) -> tuple[float, float, float]:
         x0, z0, dz0, xn, zn, dzn = self.ends

@@ -7,6 +7,7 @@ Each verb lives in its own module of :mod:`orchestrator.commands` with a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -20,7 +21,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 from .errors import UserError  # noqa: E402
 
 #: Verbs in the order ``--help`` lists them; module names in orchestrator.commands.
-COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "sweep", "cluster")
+COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "regress", "sweep", "cluster")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,21 +46,50 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Parse ``argv`` and run the verb; returns the exit status (0, 2 bad input, 3 collision, 4 divergence,
+    130 Ctrl-C, 143 SIGTERM, 141 a closed pipe).  User errors are one line on stderr, never a traceback."""
+    import signal
+    import threading
+
+    from .errors import interrupt_exit_code, raise_terminated
+
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, raise_terminated)  # unwind like Ctrl-C: temporary files go
+    command = "auv-cosim"
     try:
-        result = args.func(args)
+        parser = build_parser()  # imports every verb: a Ctrl-C here is an interrupt too
+        args = parser.parse_args(argv)
+        command = f"auv-cosim {args.command}"
+        with _numerics_quiet():
+            result = args.func(args)
     except UserError as exc:
-        sys.stderr.write(f"auv-cosim {args.command}: error: {exc}\n")
+        sys.stderr.write(f"{command}: error: {exc}\n")
         return exc.exit_code
     except KeyboardInterrupt as exc:
         detail = f" ({exc})" if str(exc) else ""  # e.g. where the master kept the rows computed so far
-        sys.stderr.write(f"auv-cosim {args.command}: interrupted{detail}\n")
-        return 130
+        what = "terminated" if interrupt_exit_code(exc) != 130 else "interrupted"
+        sys.stderr.write(f"{command}: {what}{detail}\n")
+        return interrupt_exit_code(exc)
     except BrokenPipeError:  # output piped into head & co.: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as exc:  # a file the user named cannot be written or read: their input, not our bug
+        where = f"{exc.filename}: " if exc.filename else ""
+        sys.stderr.write(f"{command}: error: {where}{exc.strerror or exc}\n")
+        return 2
     return int(result or 0)
+
+
+@contextlib.contextmanager
+def _numerics_quiet():
+    """numpy's RuntimeWarnings (overflow, invalid value) off while a verb runs: an overflow on the way to a
+    refused value is reported once, by the check that refuses it, as one line naming the parameter.
+    A warnings filter, not ``numpy.errstate``: numpy need not be imported to start the CLI."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
 
 
 def exit_now_if_fmus_loaded(code: int) -> None:
@@ -75,6 +105,9 @@ def exit_now_if_fmus_loaded(code: int) -> None:
     if "pythonfmu" in sys.modules:
         sys.stdout.flush()
         sys.stderr.flush()
+        master = sys.modules.get("orchestrator.master")
+        if master is not None:  # os._exit runs no atexit handler: remove the unzipped FMUs here
+            master.remove_temporary_roots()
         os._exit(code)
 
 

@@ -20,3 +20,19 @@ class DivergenceError(UserError):
     """A signal became NaN or Inf; results up to that time are kept."""
 
     exit_code = 4
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: a run stops between steps and keeps its rows; exit 128 + 15."""
+
+    signal_number = 15
+
+
+def raise_terminated(_signum, _frame):
+    """SIGTERM handler of the CLI: unwind like Ctrl-C, so ``finally`` blocks remove temporary files."""
+    raise Terminated("SIGTERM")
+
+
+def interrupt_exit_code(exc: BaseException) -> int:
+    """The exit status of an interrupt: 128 + the signal number (130 for Ctrl-C, 143 for SIGTERM)."""
+    return 128 + getattr(exc, "signal_number", 2)

@@ -44,7 +44,7 @@ from auv_cosim.closed_loop import PLANT_SIGNALS, SIGNAL_NAMES
 
 from .errors import CollisionError, DivergenceError, UserError
 from .recording import CsvRecorder, MemoryRecorder
-from .ssp_files import FMI_TYPE_OF, Parameter, open_ssp, read_ssd, scenarios_in
+from .ssp_files import FMI_TYPE_OF, Parameter, open_ssp, read_ssd, reported_as, scenarios_in
 
 #: Where each recorded column comes from: ``column -> (component, FMU variable)``.  The one place of this map.
 SIGNAL_SOURCES = {
@@ -87,28 +87,69 @@ class RunResult(dict):
     fmi_time_s: dict | None = None
 
 
-def _whole_steps(duration: float, step: float, what: str) -> int:
-    n = int(round(duration / step))
+#: Most communication steps a run may have: at 30 us a step (the co-simulation) about 8 hours.  Beyond it
+#: a stop time or a step is a typo (1e308 s, 5e-324 s), and step counts stay exact integers in the C step.
+MAX_STEPS = 10**9
+
+#: The FMI 2.0 Integer range (fmi2Integer is a 32-bit int): a wider value would be cut by the FMU's setter.
+INTEGER_MIN, INTEGER_MAX = -(2**31), 2**31 - 1
+
+
+def _whole_steps(duration: float, step: float, what: str, step_what: str) -> int:
+    ratio = duration / step  # inf when it overflows (1e308 / 0.05, 100 / 5e-324)
+    if not math.isfinite(ratio) or ratio > MAX_STEPS + 0.5:
+        raise UserError(f"{what} {duration:g} s in steps of {step:g} s ({step_what}) is {ratio:.3g} steps; "
+                        f"at most {MAX_STEPS:,} communication steps are allowed")
+    n = int(round(ratio))
     if n < 1 or abs(n * step - duration) > 1e-9 * max(1.0, duration):
         raise UserError(f"{what} {duration:g} s is not a whole number of communication steps of {step:g} s")
     return n
 
 
-def run_settings(system, stop_time=None, step_size=None, output_interval=None) -> RunSettings:
-    """Stop time, step and output interval (defaults from the SSD, then 100 s / 0.05 s), checked."""
-    stop_time = stop_time if stop_time is not None else (system.stop_time or DEFAULT_STOP_TIME)
-    step_size = step_size if step_size is not None else (system.step_size or DEFAULT_STEP_SIZE)
-    for name, value in (("stop time", stop_time), ("step size", step_size)):
-        if not (math.isfinite(value) and value > 0.0):
+def check_timing(stop_time: float, step_size: float, output_interval: float | None = None,
+                 labels=("stop time", "step size", "output interval")) -> RunSettings:
+    """Stop time, communication step and output interval (s) checked as every run checks them.
+
+    ``labels`` name the three values in messages (with the option or file they came from).  Raises
+    :class:`UserError` for a value that is not a finite number > 0, a step longer than the stop time,
+    a stop time or interval that is not a whole number of steps or more than :data:`MAX_STEPS` steps,
+    an interval longer than the stop time.
+    """
+    stop_label, step_label, interval_label = labels
+    for name, value in ((stop_label, stop_time), (step_label, step_size)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
             raise UserError(f"{name} {value!r} must be a finite number > 0 s")
     if step_size > stop_time:
-        raise UserError(f"step size {step_size:g} s is longer than the stop time {stop_time:g} s")
-    n = _whole_steps(stop_time, step_size, "stop time")
+        raise UserError(f"{step_label} {step_size:g} s is longer than the {stop_label} {stop_time:g} s")
+    n = _whole_steps(stop_time, step_size, stop_label, step_label)
     output_interval = step_size if output_interval is None else output_interval
-    if not (math.isfinite(output_interval) and output_interval > 0.0):
-        raise UserError(f"output interval {output_interval!r} must be a finite number > 0 s")
-    every = _whole_steps(output_interval, step_size, "output interval")
+    if not (isinstance(output_interval, (int, float)) and math.isfinite(output_interval) and output_interval > 0.0):
+        raise UserError(f"{interval_label} {output_interval!r} must be a finite number > 0 s")
+    if output_interval > stop_time:
+        raise UserError(f"{interval_label} {output_interval:g} s is longer than the {stop_label} {stop_time:g} s")
+    every = _whole_steps(output_interval, step_size, interval_label, step_label)
     return RunSettings(float(stop_time), float(step_size), float(output_interval), n, every)
+
+
+def run_settings(system, stop_time=None, step_size=None, output_interval=None) -> RunSettings:
+    """Stop time, step and output interval (defaults from the SSD, then 100 s / 0.05 s), checked.
+
+    A value the SSD gives is taken as it is (``stopTime="0"`` is refused, not replaced by the default) and
+    a message about it names the SSD's attribute.
+    """
+    stop_label, step_label = "stop time", "step size"
+    if stop_time is None:
+        if system.stop_time is not None:
+            stop_time, stop_label = system.stop_time, f"stop time (DefaultExperiment stopTime of {system.path})"
+        else:
+            stop_time = DEFAULT_STOP_TIME
+    if step_size is None:
+        if system.step_size is not None:
+            step_size = system.step_size
+            step_label = f"step size (FixedStepAlgorithm baseStepSize of {system.path})"
+        else:
+            step_size = DEFAULT_STEP_SIZE
+    return check_timing(stop_time, step_size, output_interval, (stop_label, step_label, "output interval"))
 
 
 # ---------------------------------------------------------------------------- parameters
@@ -149,7 +190,11 @@ def convert(text: str, fmi_type: str, label: str):
             value = float(text)
             if value != int(value):
                 raise ValueError
-            return int(value)
+            value = int(text) if isinstance(text, str) and text.strip().lstrip("+-").isdigit() else int(value)
+            if not INTEGER_MIN <= value <= INTEGER_MAX:
+                raise UserError(f"{label}={text!r} is outside the FMI Integer range "
+                                f"[{INTEGER_MIN}, {INTEGER_MAX}]")
+            return value
         if fmi_type == "Boolean":
             low = str(text).strip().lower()
             if low not in ("true", "false", "1", "0"):
@@ -386,6 +431,36 @@ def _set_values(fmu, variables: dict, values: dict) -> None:
             setters[kind](vrs, vals)
 
 
+#: Environment variable naming a directory under which :func:`temporary_root` makes its directories; a sweep
+#: sets it for its workers and removes the whole directory at its end (Dask's worker processes leave through
+#: ``os._exit`` and never run ``atexit``).
+TEMPORARY_ROOT_VARIABLE = "AUV_COSIM_TMP_ROOT"
+_TEMPORARY_ROOTS: list = []
+
+
+def temporary_root(prefix: str) -> str:
+    """A new temporary directory of this process, removed by :func:`remove_temporary_roots` (and at exit).
+
+    Under ``$AUV_COSIM_TMP_ROOT`` when it names a directory, else in the system's temporary directory.
+    """
+    base = os.environ.get(TEMPORARY_ROOT_VARIABLE)
+    root = tempfile.mkdtemp(prefix=prefix, dir=base if base and os.path.isdir(base) else None)
+    if not _TEMPORARY_ROOTS:
+        import atexit
+
+        atexit.register(remove_temporary_roots)
+    _TEMPORARY_ROOTS.append(root)
+    return root
+
+
+def remove_temporary_roots() -> None:
+    """Remove every directory made by :func:`temporary_root` (the CLI calls it before ``os._exit``)."""
+    import shutil
+
+    while _TEMPORARY_ROOTS:
+        shutil.rmtree(_TEMPORARY_ROOTS.pop(), ignore_errors=True)
+
+
 class ExtractedFmus:
     """FMUs (and SSPs) unzipped once and reused by later runs of this process (a sweep's runs on one worker).
 
@@ -406,11 +481,11 @@ class ExtractedFmus:
         self._loaded: dict = {}
 
     def get(self, path: str) -> tuple:
-        """(model description, unzip directory) of the FMU at ``path``."""
-        from fmpy import extract, read_model_description
+        """(model description, unzip directory) of the FMU at ``path``; :class:`UserError` for a broken FMU."""
+        from .archives import read_fmu
 
         def unzip(path, directory):
-            return read_model_description(path, validate=False), extract(path, unzipdir=directory)
+            return read_fmu(path, directory), directory
 
         return self._extracted(path, "fmu", unzip, lambda entry: entry[1])
 
@@ -422,17 +497,22 @@ class ExtractedFmus:
 
     def _extracted(self, path: str, kind: str, unzip, directory_of):
         """``unzip(path, directory)``'s result for the file at ``path``, made once per (path, mtime, size)."""
-        stat = os.stat(path)
+        from .archives import regular_file
+
+        stat = os.stat(regular_file(path, kind.upper()))
         key = (kind, os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
         entry = self._entries.get(key)
         if entry is None or not os.path.isdir(directory_of(entry)):
-            if self._root is None:
-                import atexit
+            if self._root is None or not os.path.isdir(self._root):
+                self._root = temporary_root("auv_cosim_fmus_")
+            directory = tempfile.mkdtemp(prefix=f"{kind}_", dir=self._root)
+            try:
+                entry = unzip(path, directory)
+            except BaseException:
                 import shutil
 
-                self._root = tempfile.mkdtemp(prefix="auv_cosim_fmus_")
-                atexit.register(shutil.rmtree, self._root, True)
-            entry = unzip(path, os.path.join(self._root, f"{kind}_{len(self._entries)}"))
+                shutil.rmtree(directory, ignore_errors=True)
+                raise
             self._entries[key] = entry
         return entry
 
@@ -486,8 +566,8 @@ class FmuSystem:
                 raise UserError(f"{system.path}: component {c.name!r}: FMU {c.source} does not exist in the SSP")
             try:
                 self.model_descriptions[c.name], self.unzipdirs[c.name] = extracted.get(path)
-            except Exception as exc:  # fmpy raises plain exceptions for broken FMUs
-                raise UserError(f"{system.path}: component {c.name!r}: cannot read FMU {c.source}: {exc}") from None
+            except UserError as exc:
+                raise UserError(f"{system.path}: component {c.name!r}: {exc}") from None
             md = self.model_descriptions[c.name]
             if md.fmiVersion != "2.0" or md.coSimulation is None:
                 raise UserError(f"{c.source}: not an FMI 2.0 co-simulation FMU (FMI {md.fmiVersion}); the master "
@@ -525,6 +605,8 @@ class FmuSystem:
         for c in system.components:
             for variable in wanted[c.name]:
                 slot[(c.name, variable)] = len(slot)
+        #: (component, variable) of each buffer slot
+        self.slot_names = list(slot)
         for c in system.components:
             md = self.model_descriptions[c.name]
             variables = _variables(md)
@@ -743,6 +825,23 @@ class FmuSystem:
     def row(self, t: float) -> tuple:
         return (t,) + self._recorded(self.buffer)
 
+    def non_finite_output(self):
+        """``(component, variable, value)`` of the first NaN or Inf output the master holds, or None.
+
+        The recorded columns are looked at first, in :data:`COLUMNS` order (the order the in-process
+        run checks them in), then the outputs read only for connections.
+        """
+        buf = self.buffer
+        values = buf[:]
+        if math.isfinite(sum(values)):
+            return None
+        order = list(self.record_slots) + [i for i in range(len(values)) if i not in set(self.record_slots)]
+        for i in order:
+            if not math.isfinite(values[i]):
+                component, variable = self.slot_names[i]
+                return component, variable, values[i]
+        return None
+
     def free(self) -> None:
         from fmpy.fmi2 import fmi2Fatal
 
@@ -763,41 +862,61 @@ class FmuSystem:
 # ---------------------------------------------------------------------------- runs
 
 class InterruptFlag:
-    """Ctrl-C as a flag the master polls between steps, so it never lands inside an FMU's own code.
+    """Ctrl-C and SIGTERM as a flag the master polls between steps, so they never land inside an FMU's code.
 
     pythonfmu FMUs run Python in this interpreter: a KeyboardInterrupt raised
-    there would be turned into an FMI error status.  The first SIGINT only
-    sets :attr:`raised`; a second one interrupts at once.  Installed only in
-    the main thread (elsewhere Python has no signal handlers).
+    there would be turned into an FMI error status.  The first SIGINT or
+    SIGTERM only sets :attr:`raised`; a second one interrupts at once.  SIGTERM
+    is taken over when it would kill the process (its default) or raise
+    :class:`~orchestrator.errors.Terminated` (the CLI's handler), so a
+    terminated run unwinds like an interrupted one: its rows kept, its
+    temporary files removed.  Installed only in the main thread (elsewhere
+    Python has no signal handlers).
     """
 
     def __init__(self):
         self.raised = False
-        self._previous = None
+        self.signal_number = None
+        self._previous = {}
 
-    def _handler(self, _signum, _frame):
+    def _handler(self, signum, _frame):
         if self.raised:
-            raise KeyboardInterrupt
+            raise self._exception()
         self.raised = True
+        self.signal_number = signum
+
+    def _exception(self) -> KeyboardInterrupt:
+        import signal
+
+        from .errors import Terminated
+
+        return Terminated("SIGTERM") if self.signal_number == signal.SIGTERM else KeyboardInterrupt()
 
     def __enter__(self):
         import signal
         import threading
 
-        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            self._previous = signal.signal(signal.SIGINT, self._handler)
+        from .errors import raise_terminated
+
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
+        if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, raise_terminated):
+            self._previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handler)
         return self
 
     def __exit__(self, *exc):
         import signal
 
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous = {}
         return False
 
     def check(self) -> None:
         if self.raised:
-            raise KeyboardInterrupt
+            raise self._exception()
 
 
 def _progress_bar(total: int, enabled):
@@ -849,12 +968,18 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
     rows = np.empty((chunk, len(COLUMNS)))  # at most one row per step
     k = 0
     while k < n:
-        if interrupt.raised:
-            raise KeyboardInterrupt
+        interrupt.check()
         code, k_next, n_rows = fmus.run(k, min(n, k + chunk), h, n, every, rows)
         recorder.write_rows(rows[:n_rows])
         if code == 2:
             interrupt.check()
+            diverged = fmus.non_finite_output()
+            if diverged is not None:
+                # An FMU refused a NaN/Inf that an earlier one produced in this macro step: the run
+                # diverged (exit 4, as in-process), it is not bad input.
+                from auv_cosim.faults import NonFiniteSignal
+
+                raise _stopped_error(NonFiniteSignal(*diverged, (k_next + 1) * h)) from None
             raise fmus.failure(fmus.refusal, k_next * h) from None
         if code == 1:
             try:
@@ -892,8 +1017,7 @@ def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, in
     row = first
     try:
         while True:
-            if interrupt.raised:
-                raise KeyboardInterrupt
+            interrupt.check()
             # The reference stamps (k + 1) * step as well; recompute to be sure of t_k = k h.
             row = (k * settings.step_size,) + tuple(float(v) for v in row[1:])
             healthy = row[_ALTITUDE_COLUMN] > 0.0 and row[_U_COLUMN] > 0.0 and math.isfinite(sum(row))
@@ -935,7 +1059,8 @@ def _schema_types() -> dict:
 def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_time: float | None = None,
             step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
             monolithic: bool = False, progress: bool | None = None, keep_results: bool = True,
-            extracted: ExtractedFmus | None = None, replace: dict | None = None) -> RunResult:
+            extracted: ExtractedFmus | None = None, replace: dict | None = None, max_kept_rows: int | None = None,
+            other_outputs: dict | None = None) -> RunResult:
     """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
 
     Parameters
@@ -950,8 +1075,11 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         FixedStepAlgorithm baseStepSize), else 100 s and 0.05 s; the output
         interval defaults to the step and must be a whole number of steps.
     output_file : str, optional
-        CSV to write (``{scenario}`` is replaced by the scenario's name);
-        streamed to ``<file>.partial`` and renamed when the run completes.
+        CSV to write (``{scenario}`` is replaced by the scenario's name, made
+        a safe file name: :func:`scenario_file_name`); streamed to a temporary
+        ``<file>.<random>.partial`` and renamed when the run completes (to
+        ``<file>.partial`` when it stops early).  Refused when it is a file the
+        run reads (the SSP, its SSD, an FMU, an SSV, the CSV floor).
     monolithic : bool
         Run :func:`auv_cosim.closed_loop.iterate_reference` in-process with
         the same parameter values instead of the FMUs.
@@ -970,6 +1098,16 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         ``{component: FMU path}``: run these FMUs in place of the SSP's (e.g.
         the native ``build/native/controller.fmu``); variables are matched by
         name, see :func:`replace_components`.
+    max_kept_rows : int, optional
+        With ``keep_results``: keep at most about this many rows, decimated
+        uniformly (a plot of a long run); the summary still covers every row.
+    other_outputs : dict, optional
+        ``{label: path}`` of further files the caller will write (``--plot``):
+        refused, as ``output_file`` is, when one of them is a file the run reads.
+
+    Raises :class:`UserError` (and its :class:`CollisionError`,
+    :class:`DivergenceError`) for bad input and stopped runs, one line naming
+    the user's file (not the temporary extraction), the parameter or value.
 
     Returns
     -------
@@ -980,72 +1118,87 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         (:class:`orchestrator.recording.RunSummary`).
     """
     started = time.perf_counter()
+    if output_file is not None and not str(output_file).strip():
+        raise UserError("output file '': give a file name (default build/results/{scenario}.csv)")
     with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
         directory = open_ssp(ssp_path, os.path.join(workdir, "ssp"))
-        system = read_ssd(directory)
-        if replace:
-            if monolithic:
-                raise UserError("--replace swaps FMUs of the co-simulation; the monolithic run has none")
-            replace_components(system, replace)
-        settings = run_settings(system, stop_time, step_size, output_interval)
-        scenarios = scenarios_in(system) if scenario is not None else {}
-        scenario_name, params = parameter_list(system, scenarios, scenario, start_values)
-        fmus = None
+        with reported_as(ssp_path, directory):
+            return _run_system(started, ssp_path, directory, workdir, scenario, start_values, stop_time, step_size,
+                               output_interval, output_file, monolithic, progress, keep_results, extracted,
+                               replace, max_kept_rows, other_outputs)
+
+
+def _run_system(started, ssp_path, directory, workdir, scenario, start_values, stop_time, step_size,
+                output_interval, output_file, monolithic, progress, keep_results, extracted, replace,
+                max_kept_rows, other_outputs) -> RunResult:
+    """:func:`run_ssp` once the SSP is open in ``directory``."""
+    system = read_ssd(directory)
+    if replace:
         if monolithic:
-            missing = {"plant", "estimator", "controller"} - {c.name for c in system.components}
-            if missing:
-                raise UserError(f"{system.path}: the monolithic run needs components plant, estimator, controller")
-            values = typed_values(params, _schema_types())
-        else:
-            fmus = FmuSystem(system, workdir, extracted)
-            values = typed_values(params, fmus.parameter_types())
-        interrupt = InterruptFlag()
-        try:
-            interrupt.__enter__()
-            if fmus is not None:
-                try:
-                    fmus.instantiate(values, settings.stop_time)
-                except UserError:
-                    interrupt.check()  # a Ctrl-C during initialisation is an interrupt, not an FMU error
-                    raise
-                interrupt.check()
-            else:
-                rows, first = _start_monolithic(values, settings)
-            # rows: t = 0, every record_every-th step, the last step, and at most one unhealthy row
-            capacity = settings.n_steps // settings.record_every + 3
-            if output_file:
-                path = output_file.replace("{scenario}", scenario_name or "default")
-                recorder = CsvRecorder(path, COLUMNS, keep=keep_results, capacity=capacity)
-            else:
-                recorder = MemoryRecorder(COLUMNS, keep=keep_results, capacity=capacity)
-            bar = _progress_bar(settings.n_steps, progress)
-            quiet = _quiet_numerics()
-            quiet.__enter__()
+            raise UserError("--replace swaps FMUs of the co-simulation; the monolithic run has none")
+        replace_components(system, replace)
+    settings = run_settings(system, stop_time, step_size, output_interval)
+    scenarios = scenarios_in(system) if scenario is not None else {}
+    scenario_name, params = parameter_list(system, scenarios, scenario, start_values)
+    fmus = None
+    if monolithic:
+        missing = {"plant", "estimator", "controller"} - {c.name for c in system.components}
+        if missing:
+            raise UserError(f"{system.path}: the monolithic run needs components plant, estimator, controller")
+        values = typed_values(params, _schema_types())
+    else:
+        fmus = FmuSystem(system, workdir, extracted)
+        values = typed_values(params, fmus.parameter_types())
+    path = None if output_file is None else output_path(output_file, scenario_name)
+    outputs = {"output file": path} if path else {}
+    outputs.update({label: p for label, p in (other_outputs or {}).items() if p})
+    check_outputs_are_not_inputs(outputs, run_inputs(ssp_path, system, values, scenario is not None))
+    interrupt = InterruptFlag()
+    try:
+        interrupt.__enter__()
+        if fmus is not None:
             try:
-                if fmus is not None:
-                    _cosimulate(fmus, settings, recorder, bar, interrupt)
-                else:
-                    _run_monolithic(rows, first, settings, recorder, bar, interrupt)
-            except BaseException as exc:
-                if not recorder.count:
-                    recorder.discard()
-                    raise
-                kept = recorder.abort()
-                if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
-                    note = f"{recorder.count} rows up to t={recorder.last_time:g} s kept in {kept}"
-                    exc.args = (f"{exc} ({note})" if isinstance(exc, UserError) else note,)
+                fmus.instantiate(values, settings.stop_time)
+            except UserError:
+                interrupt.check()  # a Ctrl-C during initialisation is an interrupt, not an FMU error
                 raise
-            finally:
-                quiet.__exit__(None, None, None)
-                if bar is not None:
-                    bar.close()
-            written = recorder.finish()
-        finally:
-            interrupt.__exit__()
+            interrupt.check()
+        else:
+            rows, first = _start_monolithic(values, settings)
+        # rows: t = 0, every record_every-th step, the last step, and at most one unhealthy row
+        capacity = settings.n_steps // settings.record_every + 3
+        if path:
+            recorder = CsvRecorder(path, COLUMNS, keep=keep_results, capacity=capacity, max_kept=max_kept_rows)
+        else:
+            recorder = MemoryRecorder(COLUMNS, keep=keep_results, capacity=capacity, max_kept=max_kept_rows)
+        bar = _progress_bar(settings.n_steps, progress)
+        quiet = _quiet_numerics()
+        quiet.__enter__()
+        try:
             if fmus is not None:
-                fmi_time = {"stepper": getattr(fmus, "stepper", None),
-                            **dict(zip(STEP_FUNCTIONS, getattr(fmus, "fmi_seconds", (0.0,) * 3)))}
-                fmus.free()
+                _cosimulate(fmus, settings, recorder, bar, interrupt)
+            else:
+                _run_monolithic(rows, first, settings, recorder, bar, interrupt)
+            written = recorder.finish()
+        except BaseException as exc:
+            if not recorder.count:
+                recorder.discard()
+                raise
+            kept = recorder.abort()
+            if kept and isinstance(exc, (UserError, KeyboardInterrupt)):
+                note = f"{recorder.saved_rows} rows up to t={recorder.saved_last_time:g} s kept in {kept}"
+                exc.args = (f"{exc} ({note})" if isinstance(exc, UserError) else note,)
+            raise
+        finally:
+            quiet.__exit__(None, None, None)
+            if bar is not None:
+                bar.close()
+    finally:
+        interrupt.__exit__()
+        if fmus is not None:
+            fmi_time = {"stepper": getattr(fmus, "stepper", None),
+                        **dict(zip(STEP_FUNCTIONS, getattr(fmus, "fmi_seconds", (0.0,) * 3)))}
+            fmus.free()
     rows = recorder.results()
     result = RunResult({} if rows is None else {name: rows[:, i] for i, name in enumerate(COLUMNS)})
     result.summary = recorder.summary
@@ -1056,3 +1209,80 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     result.parameters = values
     result.fmi_time_s = fmi_time if fmus is not None else None
     return result
+
+
+def scenario_file_name(name: str | None) -> str:
+    """``name`` (a scenario's, from an SSV the user may not have written) as one safe file-name component.
+
+    Letters, digits and ``_ . + -`` are kept, anything else (``/``, ``\\``, spaces, control characters)
+    becomes ``_``; leading dots go (no ``..``, no hidden file); empty gives ``default``; at most 100
+    characters.  So ``{scenario}`` in an output template can never leave the template's directory.
+    """
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", str(name or "default")).lstrip(".")[:100]
+    return safe or "default"
+
+
+def output_path(template: str, scenario: str | None) -> str:
+    """The output file of a run: ``template`` with ``{scenario}`` replaced by :func:`scenario_file_name`.
+
+    Raises :class:`UserError` if the result would leave the template's directory (it cannot, by
+    construction; checked all the same) or is a directory.
+    """
+    template = str(template)
+    path = template.replace("{scenario}", scenario_file_name(scenario))
+    if "{scenario}" in template:
+        expected = os.path.dirname(os.path.abspath(template.replace("{scenario}", "x")))
+        if os.path.dirname(os.path.abspath(path)) != expected:
+            raise UserError(f"output file {path}: the scenario name {scenario!r} leaves the output directory "
+                            f"{expected}")
+    if path.endswith(os.sep) or os.path.isdir(path):
+        raise UserError(f"output file {path}: is a directory; give a file name")
+    return path
+
+
+def run_inputs(ssp_path: str, system, values: dict, scenarios_read: bool) -> list[str]:
+    """Every file a run reads: the SSP (or, for a directory, its SSD, SSV and FMU files), replacement
+    FMUs and the plant's CSV floor."""
+    files = []
+    if os.path.isdir(ssp_path):
+        files.append(system.path)
+        files += [os.path.join(system.directory, s) for s in system.binding_sources]
+        if scenarios_read:
+            files += [os.path.join(system.directory, "resources", f)
+                      for f in sorted(os.listdir(os.path.join(system.directory, "resources")))
+                      if f.endswith(".ssv")] if os.path.isdir(os.path.join(system.directory, "resources")) else []
+        files += [system.fmu_path(c) for c in system.components if c.name not in system.replaced]
+    else:
+        files.append(ssp_path)
+    files += [system.fmu_path(system.component(name)) for name in system.replaced]
+    csv_path = values.get("plant", {}).get("csv_path")
+    if csv_path:
+        files.append(csv_path)
+    return files
+
+
+def check_outputs_are_not_inputs(outputs: dict, inputs: list[str]) -> None:
+    """Refuse (:class:`UserError`) an output that is one of the run's input files: writing it would
+    destroy the input (the results would replace the SSP, its SSD or the CSV floor)."""
+
+    def same(a: str, b: str) -> bool:
+        if os.path.realpath(a) == os.path.realpath(b):
+            return True
+        try:
+            return os.path.samefile(a, b)  # hard links
+        except OSError:
+            return False
+
+    for label, out in outputs.items():
+        for candidate in (out, out + ".partial"):
+            for source in inputs:
+                if same(candidate, source):
+                    raise UserError(f"{label} {out} is {source}, a file this run reads; writing it would "
+                                    "destroy the input: give another file name")
+    labels = list(outputs)
+    for i, a in enumerate(labels):
+        for b in labels[i + 1:]:
+            if same(outputs[a], outputs[b]):
+                raise UserError(f"{a} and {b} are the same file {outputs[a]}: give two names")

@@ -831,6 +831,11 @@ def run_from_args(args) -> int:
         raise UserError(f"--band {args.band!r} must be > 0 m")
     if args.workers < 1:
         raise UserError(f"--workers {args.workers!r} must be >= 1")
+    from orchestrator.master import check_timing
+
+    check_timing(args.stop_time, args.step, labels=("--stop-time", "--step", "output interval"))
+    if not args.regenerate_references:
+        check_output_directory(args.output, "--output")
     try:
         if args.regenerate_references:
             written = regenerate_references(REFERENCE_DIRECTORY, args.scenarios, args.stop_time, args.step,
@@ -842,6 +847,9 @@ def run_from_args(args) -> int:
                                command=_command_line())
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"--output {args.output}: cannot write the report: {exc.strerror or exc}"
+                        + (f" ({exc.filename})" if exc.filename else "")) from None
     except ImportError as exc:
         if args.cosim:
             raise UserError(f"--cosim needs orchestrator.master.run_ssp, which is not available: {exc}") from None
@@ -852,6 +860,20 @@ def run_from_args(args) -> int:
     for c in summary["claims"]:
         print(f"  {c.verdict:>14}: {c.title} ({c.summary})")
     return 0
+
+
+def check_output_directory(path: str, option: str) -> None:
+    """``path`` is a directory that exists or can be made, and is writable; else one :class:`UserError`."""
+    from orchestrator.errors import UserError
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise UserError(f"{option} {path}: exists and is not a directory")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{option} {path}: cannot create the directory: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {path}: the directory is not writable")
 
 
 def main(argv=None) -> int:

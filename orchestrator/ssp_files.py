@@ -13,12 +13,14 @@ naming the file and what is wrong.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import zipfile
 from dataclasses import dataclass, field
 
 from lxml import etree
 
+from . import archives
 from .errors import UserError
 
 SSD_NAME = "SystemStructure.ssd"
@@ -104,12 +106,8 @@ class SystemDescription:
 # ---------------------------------------------------------------------------- XML helpers
 
 def _parse_xml(path: str, what: str):
-    try:
-        return etree.parse(path).getroot()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read {what}: {exc}") from None
-    except etree.XMLSyntaxError as exc:
-        raise UserError(f"{path}: {what} is not well-formed XML: {exc}") from None
+    """The root of an XML file of the SSP, parsed without DTDs, entities or network (:func:`archives.parse_xml`)."""
+    return archives.parse_xml(path, what)
 
 
 def schema_problems(root, schema_file: str, path: str) -> list[str]:
@@ -174,6 +172,9 @@ def _bindings(element, directory: str, ssd_path: str, prefix_of_element: str):
         if source is not None:
             if b.get("sourceBase", "SSD") != "SSD":
                 raise UserError(f"{ssd_path}: ParameterBinding source {source!r}: only sourceBase=\"SSD\" is supported")
+            if not archives.inside(directory, source):
+                raise UserError(f"{ssd_path}: ParameterBinding source {source!r} points outside the SSP; "
+                                "sources are paths inside it, relative to the SSD")
             path = os.path.join(directory, source)
             if not os.path.isfile(path):
                 raise UserError(f"{ssd_path}: ParameterBinding source {source!r} does not exist in the SSP")
@@ -209,6 +210,9 @@ def read_ssd(directory: str) -> SystemDescription:
         connectors = {k.get("name"): k.get("kind") for k in c.findall("ssd:Connectors/ssd:Connector", NS)}
         if c.get("source") is None:
             raise UserError(f"{path}: component {c.get('name')!r} has no source")
+        if not archives.inside(directory, c.get("source")):
+            raise UserError(f"{path}: component {c.get('name')!r}: source {c.get('source')!r} points outside the "
+                            "SSP; sources are paths inside it, relative to the SSD")
         components.append(Component(c.get("name"), c.get("source"), connectors))
     names = [c.name for c in components]
     if len(set(names)) != len(names):
@@ -261,26 +265,57 @@ def read_ssd(directory: str) -> SystemDescription:
 # ---------------------------------------------------------------------------- SSP archive
 
 def open_ssp(ssp_path: str, workdir: str) -> str:
-    """The directory of the SSD: ``ssp_path`` itself if it is a directory, else the archive extracted into ``workdir``."""
+    """The directory of the SSD: ``ssp_path`` itself if it is a directory, else the archive extracted into ``workdir``.
+
+    Only what a run reads is extracted (:func:`ssp_members_used`): the SSD, the SSV files under
+    ``resources/`` and the files the SSD's components and parameter bindings name; an archive with an
+    unsafe or duplicate member name, a member over the size limits of :mod:`orchestrator.archives`,
+    or a path that is not a regular file (a FIFO, ``/dev/zero``) is refused with one line.
+    """
     if os.path.isdir(ssp_path):
         if not os.path.isfile(os.path.join(ssp_path, SSD_NAME)):
             raise UserError(f"{ssp_path}: directory has no {SSD_NAME}")
         return ssp_path
-    if not os.path.exists(ssp_path):
+    if not os.path.lexists(ssp_path):
         raise UserError(f"{ssp_path}: no such SSP file (build it with `auv-cosim build`)")
-    try:
-        with zipfile.ZipFile(ssp_path) as zf:
-            if SSD_NAME not in zf.namelist():
-                raise UserError(f"{ssp_path}: not an SSP: the archive has no {SSD_NAME} at its root")
-            bad = zf.testzip()
-            if bad is not None:
-                raise UserError(f"{ssp_path}: corrupt SSP archive: member {bad!r} fails its CRC check")
-            zf.extractall(workdir)
-    except zipfile.BadZipFile as exc:
-        raise UserError(f"{ssp_path}: not an SSP (zip) archive: {exc}") from None
-    except OSError as exc:
-        raise UserError(f"{ssp_path}: cannot read SSP: {exc}") from None
+    with archives.open_archive(ssp_path, "SSP") as zf:
+        names = zf.namelist()
+        if SSD_NAME not in names:
+            raise UserError(f"{ssp_path}: not an SSP: the archive has no {SSD_NAME} at its root")
+        os.makedirs(workdir, exist_ok=True)
+        archives.extract_members(zf, ssp_path, [SSD_NAME], workdir)
+        with reported_as(ssp_path, workdir):
+            used = ssp_members_used(os.path.join(workdir, SSD_NAME), names)
+        archives.extract_members(zf, ssp_path, used, workdir)
     return workdir
+
+
+def ssp_members_used(ssd_path: str, names) -> list[str]:
+    """The archive members a run reads besides the SSD: ``resources/*.ssv`` and the sources the SSD names.
+
+    Sources leaving the archive are left to :func:`read_ssd`, which refuses them.
+    """
+    root = _parse_xml(ssd_path, "system structure description")
+    wanted = {n for n in names if n.startswith("resources/") and n.endswith(".ssv") and n.count("/") == 1}
+    for element in root.iter(f"{{{NS['ssd']}}}Component", f"{{{NS['ssd']}}}ParameterBinding"):
+        source = element.get("source")
+        if source and archives.inside("", source):
+            wanted.add(os.path.normpath(source).replace(os.sep, "/"))
+    return sorted(n for n in names if n in wanted)
+
+
+@contextlib.contextmanager
+def reported_as(archive: str, directory: str):
+    """Inside, a :class:`UserError` naming a file of the temporary extraction ``directory`` names the
+    user's ``archive`` instead (``<archive>/<member>``): the extraction is gone when the user reads it."""
+    try:
+        yield
+    except UserError as exc:
+        text = str(exc)
+        prefix = os.path.normpath(directory)
+        if archive != directory and prefix in text:
+            exc.args = (text.replace(prefix, os.path.normpath(archive)),) + exc.args[1:]
+        raise
 
 
 def scenarios_in(system: SystemDescription) -> dict:

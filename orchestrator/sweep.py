@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from auv_cosim.atomic import write_atomically
-from auv_cosim.parameters import DESIGN_SCHEMA, SCHEMAS, coerce
+from auv_cosim.parameters import DESIGN_SCHEMA, INTEGER_MAX, INTEGER_MIN, SCHEMAS, coerce
 
 COMPONENTS = ("plant", "estimator", "controller")
 #: Design parameters that must agree between estimator and controller.
@@ -72,12 +72,19 @@ def parameter_type(name: str) -> type:
 
 
 def typed_value(name: str, text):
-    """``text`` converted to the schema type of parameter ``name`` (SweepError if it cannot be)."""
+    """``text`` converted to the schema type of parameter ``name`` (SweepError if it cannot be).
+
+    Refused as ``auv-cosim simulate`` refuses them: a Real that is not finite (``nan``, ``inf``) and an
+    Integer outside the FMI range (:func:`auv_cosim.parameters.coerce`).
+    """
     component, parameter = split_name(name)
     try:
-        return coerce(component, {parameter: text})[parameter]
+        value = coerce(component, {parameter: text})[parameter]
     except ValueError as exc:
         raise SweepError(str(exc)) from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SweepError(f"{name}={text!r} is not a finite number")
+    return value
 
 
 def read_ssv(path: Path) -> dict:
@@ -92,12 +99,14 @@ def read_ssv(path: Path) -> dict:
 
 
 def scenario_path(scenario: str, scenario_dir: Path | None = None) -> Path:
-    """Path of a scenario given by name (``fig07``) or as an .ssv path."""
+    """Path of a scenario given by name (``fig07``) or as an .ssv path (a regular file: not a FIFO)."""
     path = Path(scenario)
     if path.suffix == ".ssv" or path.exists():
         candidate = path
     else:
         candidate = Path(scenario_dir or DEFAULT_SCENARIO_DIR) / f"{scenario}.ssv"
+    if candidate.exists() and not candidate.is_file():
+        raise SweepError(f"scenario {scenario!r}: {candidate} is not a regular file")
     if not candidate.is_file():
         known = sorted(p.stem for p in Path(scenario_dir or DEFAULT_SCENARIO_DIR).glob("*.ssv"))
         raise SweepError(f"scenario {scenario!r} not found (known: {', '.join(known) or 'none'})")
@@ -176,6 +185,8 @@ def parse_distribution(kind: str, text: str) -> Distribution:
         a, b = (float(v) for v in values)
     except ValueError:
         raise SweepError(f"--{kind} {text!r}: {values} are not numbers") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise SweepError(f"--{kind} {text!r}: both numbers must be finite")
     if kind == "uniform" and not a < b:
         raise SweepError(f"--uniform {text!r}: low {a} must be < high {b}")
     if kind == "normal" and not b >= 0.0:
@@ -184,6 +195,9 @@ def parse_distribution(kind: str, text: str) -> Distribution:
         if a != int(a) or b != int(b) or a > b:
             raise SweepError(f"--integers {text!r}: expected integers lo <= hi")
         a, b = int(a), int(b)
+        if not (INTEGER_MIN <= a and b <= INTEGER_MAX):
+            raise SweepError(f"--integers {text!r}: the bounds must be in the FMI Integer range "
+                             f"[{INTEGER_MIN}, {INTEGER_MAX}]")
     for name in names:
         expected = (int, float) if kind == "integers" else (float,)
         if parameter_type(name) not in expected:
@@ -201,6 +215,8 @@ def monte_carlo_samples(n: int, seed: int, distributions: list[Distribution], hy
     """
     if n < 1:
         raise SweepError(f"--monte-carlo {n}: must be >= 1")
+    if not 0 <= seed < 2**63:
+        raise SweepError(f"--seed {seed}: must be an integer in [0, 2**63)")
     if not (0.0 <= hydro_uncertainty < 1.0):
         raise SweepError(f"--hydro-uncertainty {hydro_uncertainty}: must be in [0, 1)")
     defaults = {name: default for name, _t, default, *_ in SCHEMAS["plant"]}
@@ -263,6 +279,8 @@ def make_specs(scenario: str, points: list[dict], stop_time: float, step: float,
     path = scenario_path(scenario, scenario_dir)
     text = path.read_bytes()
     base = read_ssv(path)
+    for name, value in base.items():  # the scenario's own values pass the checks a run would apply
+        typed_value(name, value)
     name = path.stem
     specs, seen = [], set()
     sample_list = list(enumerate(samples)) if samples else [(-1, {})]
@@ -517,7 +535,13 @@ def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None, ru
     from distributed import Client
 
     if scheduler:
-        _submit_and_collect(Client(scheduler, timeout=30), todo, record, timing, runs_per_task)
+        try:
+            client = Client(scheduler, timeout=30)
+        except (OSError, ValueError, TypeError, TimeoutError) as exc:
+            detail = str(exc).strip().splitlines()
+            raise SweepError(f"--scheduler {scheduler!r}: cannot connect: {detail[0] if detail else type(exc).__name__}"
+                             " (an address such as tcp://127.0.0.1:8786, see `auv-cosim cluster`)") from None
+        _submit_and_collect(client, todo, record, timing, runs_per_task)
         return
     with local_cluster(workers, start_method, warm=todo[0]) as cluster:
         _submit_and_collect(Client(cluster), todo, record, timing, runs_per_task)

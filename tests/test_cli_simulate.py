@@ -177,14 +177,18 @@ def test_ctrl_c_exits_130_and_keeps_the_rows_in_a_partial_file(packed_ssp, tmp_p
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                             env={**os.environ, "PYTHONPATH": str(REPO)})
     deadline = time.monotonic() + 60
-    while not (partial.exists() and partial.read_text().count("\n") > 2) and time.monotonic() < deadline:
+
+    def streamed_rows() -> int:  # the run streams into a temporary <out>.<random>.partial of its own
+        return max([p.read_text().count("\n") for p in tmp_path.glob("long.csv.*.partial")] or [0])
+
+    while streamed_rows() <= 2 and time.monotonic() < deadline:
         time.sleep(0.1)  # the recorder flushes once a second
     proc.send_signal(signal.SIGINT)
     _stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("auv-cosim simulate: interrupted (") and "kept in" in lines[0]
-    assert not out.exists()
+    assert not out.exists() and not list(tmp_path.glob("long.csv.*.partial"))  # renamed to long.csv.partial
     rows = partial.read_text().splitlines()
     assert rows[0].split(",") == list(COLUMNS) and len(rows) > 2
     assert all(len(r.split(",")) == len(COLUMNS) for r in rows[1:])  # every row complete

@@ -35,6 +35,39 @@ def _size(path: Path) -> str:
     return f"{path.stat().st_size / 1e6:.1f} MB"
 
 
+#: What the build writes under --output-dir: directories and files (a file where a directory goes, or the
+#: other way round, is refused before anything is built).
+BUILD_DIRECTORIES = ("fmus", "native")
+BUILD_FILES = ("system.ssp", "system-native.ssp", "fmus/plant.fmu", "fmus/estimator.fmu", "fmus/controller.fmu")
+
+
+def check_output_dir(out_dir: Path) -> None:
+    """--output-dir can hold the build: it and its subdirectories exist or can be made, are writable, and no
+    file or directory is in the way of what the build writes; else one :class:`UserError`."""
+    from ..errors import UserError
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--output-dir {out_dir}: exists and is not a directory")
+    for name in BUILD_DIRECTORIES:
+        if (out_dir / name).exists() and not (out_dir / name).is_dir():
+            raise UserError(f"--output-dir {out_dir}: {out_dir / name} is a file where the build writes a "
+                            "directory; move it away")
+    for name in BUILD_FILES:
+        if (out_dir / name).is_dir():
+            raise UserError(f"--output-dir {out_dir}: {out_dir / name} is a directory where the build writes a "
+                            "file; move it away")
+    try:
+        for name in BUILD_DIRECTORIES:
+            (out_dir / name).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--output-dir {out_dir}: cannot create it: {exc.strerror or exc}") from None
+    import os
+
+    for directory in (out_dir,) + tuple(out_dir / name for name in BUILD_DIRECTORIES):
+        if not os.access(directory, os.W_OK | os.X_OK):
+            raise UserError(f"--output-dir {out_dir}: {directory} is not writable")
+
+
 def run(args) -> int:
     import zipfile
 
@@ -44,8 +77,7 @@ def run(args) -> int:
     from ..system_build import build_system_ssp
 
     out_dir = Path(args.output_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--output-dir {out_dir}: exists and is not a directory")
+    check_output_dir(out_dir)
     started = time.perf_counter()
     fmus = build_fmus(out_dir / "fmus")
     for name, path in fmus.items():

@@ -206,9 +206,16 @@ def _write_atomic(path: Path, text: str) -> None:
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.exists():
         raise UserError(f"--output {path}: directory {directory} does not exist")
+    if path.is_dir():
+        raise UserError(f"--output {path}: is a directory; give a file name")
+    if path.exists() and not path.is_file():
+        raise UserError(f"--output {path}: exists and is not a regular file")
 
     def write(tmp):
         with open(tmp, "w") as fh:
             fh.write(text)
 
-    write_atomically(path, write)
+    try:
+        write_atomically(path, write)
+    except OSError as exc:
+        raise UserError(f"--output {path}: cannot write it: {exc.strerror or exc}") from None

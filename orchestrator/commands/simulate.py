@@ -16,6 +16,8 @@ from ..errors import UserError
 
 DEFAULT_SSP = "build/system.ssp"
 DEFAULT_OUTPUT = "build/results/{scenario}.csv"
+#: Rows a --plot keeps at most (decimated uniformly): 8 charts of 20,000 points, whatever the run's length.
+PLOT_ROWS = 20_000
 
 
 def register(subparsers) -> None:
@@ -80,6 +82,9 @@ def run(args) -> int:
     from ..master import run_ssp
 
     pairs = start_value_pairs(args.start_values)
+    for option, value in (("--output-file", args.output_file), ("--plot", args.plot)):
+        if value is not None and not value.strip():
+            raise UserError(f"{option} '': give a file name (or leave the option out)")
     if args.plot:
         from ..plotting import check_plot_path
 
@@ -89,7 +94,8 @@ def run(args) -> int:
                      output_file=args.output_file or DEFAULT_OUTPUT, monolithic=args.monolithic,
                      progress=False if args.no_progress else None,
                      keep_results=bool(args.plot),  # the CSV streams to disk; rows kept only for the plot
-                     replace=replacement_map(args.replace))
+                     max_kept_rows=PLOT_ROWS,  # a long run's plot is decimated, its memory bounded
+                     replace=replacement_map(args.replace), other_outputs={"--plot": args.plot})
     for line in summary_lines(result):
         print(line)
     print(f"results: {result.output_file}")

@@ -81,8 +81,10 @@ def run(args) -> int:
             raise sweep.SweepError(f"--runs-per-task {args.runs_per_task}: must be >= 1")
         if args.runs_per_task is not None and args.serial:
             raise sweep.SweepError("--runs-per-task applies to Dask only, not with --serial")
-        if not (args.step > 0.0 and args.stop_time > 0.0):
-            raise sweep.SweepError("--stop-time and --step must be > 0")
+        from ..master import check_timing
+
+        # what simulate refuses is refused here, before the first run (not recorded as failed runs)
+        check_timing(args.stop_time, args.step, labels=("--stop-time", "--step", "output interval"))
         points = sweep.grid_points(args.grid)
         samples = None
         distributions = [sweep.parse_distribution(kind, text) for kind in ("uniform", "normal", "integers", "choice")

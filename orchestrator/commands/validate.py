@@ -21,6 +21,18 @@ def register(subparsers) -> None:
 def fmu_problems(path: str) -> list[str]:
     from fmpy.validation import validate_fmu
 
+    from ..archives import check_archive, parse_xml
+
+    try:
+        check_archive(path, "FMU")  # names and sizes first: fmpy reads what it is given
+        with zipfile.ZipFile(path) as zf:
+            if "modelDescription.xml" not in zf.namelist():
+                return [f"{path}: not an FMU: the archive has no modelDescription.xml at its root"]
+            with tempfile.TemporaryDirectory(prefix="auv_cosim_md_") as tmp:
+                zf.extract("modelDescription.xml", tmp)
+                parse_xml(os.path.join(tmp, "modelDescription.xml"), "FMU model description")
+    except UserError as exc:
+        return [str(exc)]
     try:
         return [f"{path}: {p}" for p in validate_fmu(path)]
     except Exception as exc:  # fmpy raises for archives it cannot open
@@ -29,45 +41,48 @@ def fmu_problems(path: str) -> list[str]:
 
 def ssp_problems(path: str) -> list[str]:
     """Schema, structure and FMU checks of an SSP; also whether fmpy's read_ssd loads it."""
-    from fmpy import read_model_description
-    from lxml import etree
-
+    from ..archives import check_archive, parse_xml
     from ..master import check_connections
-    from ..ssp_files import SSD_NAME, SSD_SCHEMA, SSV_SCHEMA, open_ssp, read_ssd, schema_problems
+    from ..ssp_files import SSD_NAME, SSD_SCHEMA, SSV_SCHEMA, open_ssp, read_ssd, reported_as, schema_problems
+    from .info import component_description
 
     problems = []
     with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
+        directory = os.path.join(workdir, "ssp")
         try:
-            directory = open_ssp(path, workdir)
+            if not os.path.isdir(path):
+                check_archive(path, "SSP")  # every member, used or not: fmpy.ssp reads them all below
+            directory = open_ssp(path, directory)
         except UserError as exc:
             return [str(exc)]
-        ssd = os.path.join(directory, SSD_NAME)
-        try:
-            problems += schema_problems(etree.parse(ssd).getroot(), SSD_SCHEMA, ssd.replace(workdir, path))
-        except etree.XMLSyntaxError as exc:
-            return [f"{path}: {SSD_NAME} is not well-formed XML: {exc}"]
-        for ssv in sorted(glob.glob(os.path.join(directory, "resources", "*.ssv"))):
+        with reported_as(path, directory):
             try:
-                problems += schema_problems(etree.parse(ssv).getroot(), SSV_SCHEMA, ssv.replace(workdir, path))
-            except etree.XMLSyntaxError as exc:
-                problems.append(f"{ssv.replace(workdir, path)}: not well-formed XML: {exc}")
-        if problems:
-            return problems
-        try:
-            system = read_ssd(directory)
-            descriptions = {}
-            for c in system.components:
-                fmu = system.fmu_path(c)
-                if not os.path.isfile(fmu):
-                    problems.append(f"{path}: component {c.name}: {c.source} is missing")
-                    continue
-                problems += [p.replace(workdir, path) for p in fmu_problems(fmu)]
-                descriptions[c.name] = read_model_description(fmu, validate=False)
-            if len(descriptions) == len(system.components):
-                check_connections(system, descriptions)
-        except UserError as exc:
-            problems.append(str(exc).replace(workdir, path))
-    if os.path.isfile(path):
+                ssd = os.path.join(directory, SSD_NAME)
+                problems += schema_problems(parse_xml(ssd, SSD_NAME), SSD_SCHEMA, ssd)
+                for ssv in sorted(glob.glob(os.path.join(directory, "resources", "*.ssv"))):
+                    try:
+                        problems += schema_problems(parse_xml(ssv, "SSV parameter set"), SSV_SCHEMA, ssv)
+                    except UserError as exc:
+                        problems.append(str(exc))
+                if problems:
+                    return [p.replace(os.path.normpath(directory), os.path.normpath(path)) for p in problems]
+                system = read_ssd(directory)
+                descriptions = {}
+                for i, c in enumerate(system.components):
+                    fmu = system.fmu_path(c)
+                    if not os.path.isfile(fmu):
+                        problems.append(f"{path}: component {c.name}: {c.source} is missing")
+                        continue
+                    fmu_found = fmu_problems(fmu)
+                    problems += fmu_found
+                    if not fmu_found:
+                        descriptions[c.name] = component_description(system, c, os.path.join(workdir, f"fmu_{i}"))
+                if len(descriptions) == len(system.components):
+                    check_connections(system, descriptions)
+            except UserError as exc:
+                problems.append(str(exc))
+        problems = [p.replace(os.path.normpath(directory), os.path.normpath(path)) for p in problems]
+    if os.path.isfile(path) and not problems:
         with zipfile.ZipFile(path) as zf:
             is_fmu = "modelDescription.xml" in zf.namelist()
         if is_fmu:  # the system SSP is an FMU at the same time
@@ -95,7 +110,7 @@ def run(args) -> int:
             problems += ssp_problems(s)
         checked = len(fmus) + len(ssps)
     elif path.endswith(".fmu"):
-        if not os.path.isfile(path):
+        if not os.path.lexists(path):
             raise UserError(f"{path}: no such FMU")
         problems, checked = fmu_problems(path), 1
     else:
