@@ -97,20 +97,14 @@ def make_cases(quick: bool) -> list[Case]:
 # ---- the machine ---------------------------------------------------------------------------------------
 
 def machine() -> list[str]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    gcc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()
-    import fmpy
+    """The machine's lines of the report (run_benchmarks.machine's figures, plus gcc's version)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from run_benchmarks import machine as machine_figures
 
-    return [f"uname -a: {' '.join(platform.uname())}",
-            f"CPU: {cpu}; nproc: {os.cpu_count()}",
-            f"Python {platform.python_version()}, fmpy {fmpy.__version__}, {gcc[0] if gcc else 'gcc ?'}"]
+    figures = machine_figures()
+    gcc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()
+    return [f"uname -a: {' '.join(platform.uname())}", f"CPU: {figures.get('cpu', '?')}; nproc: {os.cpu_count()}",
+            f"Python {platform.python_version()}, fmpy {figures.get('fmpy', '?')}, {gcc[0] if gcc else 'gcc ?'}"]
 
 
 # ---- the FMUs ------------------------------------------------------------------------------------------

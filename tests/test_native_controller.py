@@ -30,6 +30,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from auv_cosim.parameters import SCHEMAS, make_controller
+from native_helpers import linux_binary, rows_or_collision, scalar_variables
 
 BIN = Path(sys.executable).parent
 STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
@@ -149,19 +150,12 @@ def test_fmutool_check_is_clean(native_fmus):
     assert "ERROR" not in output and "WARNING" not in output, output
 
 
-def _binary(path: Path, tmp_path: Path) -> Path:
-    with zipfile.ZipFile(path) as zf:
-        member = next(n for n in zf.namelist() if n.startswith("binaries/") and n.endswith(".so"))
-        tmp_path.mkdir(parents=True, exist_ok=True)
-        target = tmp_path / Path(member).name
-        target.write_bytes(zf.read(member))
-    return target
 
 
 @pytest.mark.skipif(shutil.which("nm") is None or shutil.which("ldd") is None, reason="binutils missing")
 def test_binaries_export_only_fmi_functions_and_need_no_python(native_fmus, tmp_path):
     for key, prefix in (("controller", "fmi2"), ("controller_fmi3", "fmi3")):
-        binary = _binary(native_fmus[key], tmp_path / key)
+        binary = linux_binary(native_fmus[key], tmp_path / key)
         symbols = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True,
                                  check=True).stdout.split()
         exported = {s for s in symbols if s.startswith(("fmi", "auv", "la_", "model_"))}
@@ -175,20 +169,11 @@ def test_binaries_export_only_fmi_functions_and_need_no_python(native_fmus, tmp_
         assert linked <= {"libm.so.6", "libc.so.6"}, linked
 
 
-def _scalar_variables(path: Path) -> dict:
-    with zipfile.ZipFile(path) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    out = {}
-    for v in root.iter("ScalarVariable"):
-        node = next(iter(v))
-        out[v.get("name")] = (int(v.get("valueReference")), node.tag, v.get("causality"), v.get("variability"),
-                              node.get("unit"), node.get("start"), v.get("description"))
-    return out
 
 
 def test_interface_equals_the_pythonfmu_controller(native_fmus, built_fmus):
-    native = _scalar_variables(native_fmus["controller"])
-    python = _scalar_variables(built_fmus["controller"])
+    native = scalar_variables(native_fmus["controller"])
+    python = scalar_variables(built_fmus["controller"])
     assert list(native) == list(python)  # the same names in the same order
     for name, (vr, tag, causality, variability, unit, start, description) in python.items():
         n_vr, n_tag, n_causality, n_variability, n_unit, n_start, n_description = native[name]
@@ -271,19 +256,6 @@ def test_fmpy_source_build_gives_identical_results(native_fmus, key, tmp_path):
         np.testing.assert_allclose(outputs[1], outputs[0], rtol=0.0, atol=1e-12)
 
 
-def _run_or_collision(ssp, scenario, replace, extracted, out_file):
-    """Rows of a run, kept up to a collision (exit 3 of the CLI) as the report does."""
-    import pandas as pd
-
-    from orchestrator.errors import CollisionError
-    from orchestrator.master import run_ssp
-
-    try:
-        run_ssp(str(ssp), scenario=scenario, replace=replace, progress=False, extracted=extracted,
-                output_file=str(out_file), keep_results=False)
-        return pd.read_csv(out_file), None
-    except CollisionError as exc:
-        return pd.read_csv(str(out_file) + ".partial"), str(exc).split(" (")[0]
 
 
 @pytest.mark.slow
@@ -294,8 +266,8 @@ def test_every_scenario_with_the_native_controller_equals_pythonfmu(native_fmus,
     extracted = ExtractedFmus(keep_loaded=True)
     worst = {}
     for name in sorted(load_scenarios()):
-        python, stop_p = _run_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
-        native, stop_c = _run_or_collision(system_ssp, name, {"controller": str(native_fmus["controller"])},
+        python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
+        native, stop_c = rows_or_collision(system_ssp, name, {"controller": str(native_fmus["controller"])},
                                            extracted, tmp_path / f"{name}_c.csv")
         assert stop_p == stop_c, name  # the same collision at the same time and place, or none
         assert len(python) == len(native) > 1, name

@@ -31,7 +31,6 @@ import time
 import zipfile
 from ctypes import byref
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -44,6 +43,7 @@ from fmpy.logging import addLoggerProxy
 
 from auv_cosim.parameters import SCHEMAS, make_plant
 from auv_cosim.seabed import read_floor_csv
+from native_helpers import linux_binary, rows_or_collision, scalar_variables
 
 BIN = Path(sys.executable).parent
 OUTPUTS = ("altitude_deviation", "altitude", "altitude_error", "u", "w", "q", "x_c", "z_c", "theta_c", "theta",
@@ -279,19 +279,6 @@ def _random_parts(plant_parameters: dict) -> list[str]:
             if float(plant_parameters.get(k, 0.0)) > 0.0]
 
 
-def _run_or_collision(ssp, scenario, replace, extracted, out_file):
-    """Rows of a run, kept up to a collision (exit 3 of the CLI) as the report does."""
-    import pandas as pd
-
-    from orchestrator.errors import CollisionError
-    from orchestrator.master import run_ssp
-
-    try:
-        run_ssp(str(ssp), scenario=scenario, replace=replace, progress=False, extracted=extracted,
-                output_file=str(out_file), keep_results=False)
-        return pd.read_csv(out_file), None
-    except CollisionError as exc:
-        return pd.read_csv(str(out_file) + ".partial"), str(exc).split(" (")[0]
 
 
 def _scenario_parameters():
@@ -309,8 +296,8 @@ def test_every_deterministic_scenario_with_the_native_plant_equals_pythonfmu(nat
     scenarios = _scenario_parameters()
     deterministic = sorted(name for name, p in scenarios.items() if not _random_parts(p))
     for name in deterministic:
-        python, stop_p = _run_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
-        native, stop_c = _run_or_collision(system_ssp, name, {"plant": str(native_fmus["plant"])}, extracted,
+        python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
+        native, stop_c = rows_or_collision(system_ssp, name, {"plant": str(native_fmus["plant"])}, extracted,
                                            tmp_path / f"{name}_c.csv")
         assert stop_p == stop_c, name  # the same collision at the same time and place, or none
         assert len(python) == len(native) > 1, name
@@ -331,8 +318,8 @@ def test_random_scenarios_with_the_native_plant_follow_pythonfmu(native_fmus, sy
     extracted = ExtractedFmus(keep_loaded=True)
     scenarios = _scenario_parameters()
     for name in sorted(name for name, p in scenarios.items() if _random_parts(p)):
-        python, stop_p = _run_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
-        native, stop_c = _run_or_collision(system_ssp, name, {"plant": str(native_fmus["plant"])}, extracted,
+        python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
+        native, stop_c = rows_or_collision(system_ssp, name, {"plant": str(native_fmus["plant"])}, extracted,
                                            tmp_path / f"{name}_c.csv")
         assert stop_p == stop_c, name
         assert len(python) == len(native) > 1, name
@@ -662,20 +649,11 @@ def test_fmpy_validate_reports_no_problems(native_fmus):
         assert done.returncode == 0 and "No problems found." in done.stdout, (key, done.stdout, done.stderr)
 
 
-def _scalar_variables(path: Path) -> dict:
-    with zipfile.ZipFile(path) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    out = {}
-    for v in root.iter("ScalarVariable"):
-        node = next(iter(v))
-        out[v.get("name")] = (int(v.get("valueReference")), node.tag, v.get("causality"), v.get("variability"),
-                              node.get("unit"), node.get("start"), v.get("description"))
-    return out
 
 
 def test_interface_equals_the_pythonfmu_plant(native_fmus, built_fmus):
-    native = _scalar_variables(native_fmus["plant"])
-    python = _scalar_variables(built_fmus["plant"])
+    native = scalar_variables(native_fmus["plant"])
+    python = scalar_variables(built_fmus["plant"])
     assert list(native) == list(python)
     for name, (vr, tag, causality, variability, unit, start, description) in python.items():
         n_vr, n_tag, n_causality, n_variability, n_unit, n_start, n_description = native[name]
@@ -699,24 +677,17 @@ def test_interface_equals_the_pythonfmu_plant(native_fmus, built_fmus):
 
 
 def test_the_nu_start_is_the_pythonfmu_plants(native_fmus, built_fmus):
-    native = _scalar_variables(native_fmus["plant"])
-    python = _scalar_variables(built_fmus["plant"])
+    native = scalar_variables(native_fmus["plant"])
+    python = scalar_variables(built_fmus["plant"])
     assert float(native["nu"][5]) == pytest.approx(float(python["nu"][5]), rel=1e-15)
 
 
-def _binary(path: Path, tmp_path: Path) -> Path:
-    with zipfile.ZipFile(path) as zf:
-        member = next(n for n in zf.namelist() if n.startswith("binaries/") and n.endswith(".so"))
-        tmp_path.mkdir(parents=True, exist_ok=True)
-        target = tmp_path / Path(member).name
-        target.write_bytes(zf.read(member))
-    return target
 
 
 @pytest.mark.skipif(shutil.which("nm") is None or shutil.which("ldd") is None, reason="binutils missing")
 def test_binaries_export_only_fmi_functions_and_allocate_only_the_instance(native_fmus, tmp_path):
     for key, prefix in (("plant", "fmi2"), ("plant_fmi3", "fmi3")):
-        binary = _binary(native_fmus[key], tmp_path / key)
+        binary = linux_binary(native_fmus[key], tmp_path / key)
         defined = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True,
                                  check=True).stdout.split()
         exported = {s for s in defined if re.match(r"^[A-Za-z_]\w*$", s) and s not in ("T", "D", "B", "R")}
@@ -734,7 +705,7 @@ def test_binaries_export_only_fmi_functions_and_allocate_only_the_instance(nativ
         assert linked <= {"libm.so.6", "libc.so.6"}, linked
 
 
-def test_archives_carry_their_sources_and_a_windows_binary(native_fmus):
+def test_archives_carry_their_sources_and_a_windowslinux_binary(native_fmus):
     for key in ("plant", "plant_fmi3"):
         with zipfile.ZipFile(native_fmus[key]) as zf:
             names = set(zf.namelist())

@@ -1,0 +1,45 @@
+"""Helpers shared by the tests of the native FMUs (tests/test_native_*.py)."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+
+def scalar_variables(path: Path) -> dict:
+    """``{name: (value reference, type tag, causality, variability, unit, start, description)}`` of an FMI 2.0 FMU."""
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    out = {}
+    for v in root.iter("ScalarVariable"):
+        node = next(iter(v))
+        out[v.get("name")] = (int(v.get("valueReference")), node.tag, v.get("causality"), v.get("variability"),
+                              node.get("unit"), node.get("start"), v.get("description"))
+    return out
+
+
+def linux_binary(path: Path, tmp_path: Path) -> Path:
+    """The FMU's Linux shared library, extracted into ``tmp_path``."""
+    with zipfile.ZipFile(path) as zf:
+        member = next(n for n in zf.namelist() if n.startswith("binaries/") and n.endswith(".so"))
+        tmp_path.mkdir(parents=True, exist_ok=True)
+        target = tmp_path / Path(member).name
+        target.write_bytes(zf.read(member))
+    return target
+
+
+def rows_or_collision(ssp, scenario: str, replace, extracted, out_file: Path):
+    """(rows as a DataFrame, collision message or None) of a co-simulation run; rows kept up to a collision
+    (the CLI's exit 3) as the report keeps them."""
+    import pandas as pd
+
+    from orchestrator.errors import CollisionError
+    from orchestrator.master import run_ssp
+
+    try:
+        run_ssp(str(ssp), scenario=scenario, replace=replace, progress=False, extracted=extracted,
+                output_file=str(out_file), keep_results=False)
+        return pd.read_csv(out_file), None
+    except CollisionError as exc:
+        return pd.read_csv(str(out_file) + ".partial"), str(exc).split(" (")[0]
