@@ -43,8 +43,6 @@ import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from auv_cosim.atomic import write_atomically
 
 from .errors import UserError
@@ -164,7 +162,7 @@ def read_stored(directory: str, name: str):
     return opts, reference
 
 
-def check_components(ssp_path: str, replace: dict) -> None:
+def check_components(ssp_path: str, replace: dict) -> dict:
     """Raise the one-line :class:`UserError` a run would for a replacement that does not fit the SSP.
 
     The same checks as ``simulate --replace`` (:func:`orchestrator.master.replace_components`,
@@ -173,7 +171,8 @@ def check_components(ssp_path: str, replace: dict) -> None:
     runs instead of in every scenario.  The SSP's own components must also
     have every output the master records and every parameter of the
     library's schema (which each run sets): an SSP built before the library
-    changed would otherwise fail each scenario the same way.
+    changed would otherwise fail each scenario the same way.  Returns the
+    replacements' model descriptions, ``{component: fmpy ModelDescription}``.
     """
     from auv_cosim.parameters import SCHEMAS
 
@@ -198,13 +197,11 @@ def check_components(ssp_path: str, replace: dict) -> None:
             if missing:
                 raise UserError(f"{ssp_path}: {source} has no parameter {', '.join(map(repr, missing))} of the "
                                 "library's schema: rebuild it (auv-cosim build)")
+        return {component: fmus.model_descriptions[component] for component in replace}
 
 
-def declared_parameters(fmu_path: str) -> dict:
-    """``{name: start text}`` of the parameters an FMU declares (causality parameter, with a start value)."""
-    from fmpy import read_model_description
-
-    description = read_model_description(fmu_path, validate=False)
+def declared_parameters(description) -> dict:
+    """``{name: start text}`` of the parameters a model description declares (causality parameter, with a start)."""
     return {v.name: v.start for v in description.modelVariables
             if v.causality == "parameter" and v.variability != "constant" and v.start is not None}
 
@@ -304,20 +301,25 @@ def run_tasks(tasks: list, workers: int | None = None, scheduler: str | None = N
     try:
         if not tasks:
             return outcomes
-        warm_up(tasks[0])  # forked workers inherit the loaded FMUs and compiled kernels
         if serial:
+            warm_up(tasks[0])  # the first run does not pay the unzipping and loading (its time is in the table)
             for task in tasks:
                 record(run_scenario(task))
         elif scheduler:
             from distributed import Client
 
-            _submit_and_collect(Client(scheduler, timeout=30), tasks, record)
+            try:
+                client = Client(scheduler, timeout=30)
+            except (OSError, ValueError, TypeError) as exc:  # unreachable, timed out, not an address
+                raise UserError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+            _submit_and_collect(client, tasks, record)
         else:
             from distributed import Client
 
             from .sweep import local_cluster
 
             count = min(workers or os.cpu_count() or 1, len(tasks))
+            warm_up(tasks[0])  # here, once: the forked workers inherit the loaded FMUs and compiled kernels
             with local_cluster(count) as cluster:
                 _submit_and_collect(Client(cluster), tasks, record)
     finally:
@@ -513,8 +515,8 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
         stored = {name: read_stored(reference_directory, name) for name in scenarios}
     except ValueError as exc:  # RegressError, or a scenario file the library refuses
         raise UserError(str(exc)) from None
-    check_components(ssp_path, given)  # the paths as given, for the messages of simulate --replace
-    replaced_parameters = {c: declared_parameters(p) for c, p in replace.items()}
+    descriptions = check_components(ssp_path, given)  # the paths as given, for the messages of simulate --replace
+    replaced_parameters = {c: declared_parameters(d) for c, d in descriptions.items()}
 
     tasks, skipped_by = {}, {}
     for name, (_description, scenario_values) in scenarios.items():

@@ -217,6 +217,7 @@ def test_foreign_controller_that_does_not_fit_is_one_line_exit_2(system_ssp, nat
     (["--replace", "autopilot=x.fmu"], "no component 'autopilot'"),
     (["--workers", "0"], "--workers 0: must be >= 1"),
     (["--references", "/nonexistent/refs"], "--references /nonexistent/refs: no such directory"),
+    (["--scheduler", "nonsense"], "--scheduler nonsense: cannot connect: missing port number"),
 ])
 def test_bad_input_is_one_line_exit_2(system_ssp, capsys, argv, expected):
     rc = main(["regress", str(system_ssp), *argv])
