@@ -50,6 +50,8 @@ SIGNALS = (
     ("k_hat", "m", "estimated altitude deviation"),
     ("x_f_hat", "1", "estimated disturbance-model state"),
     ("f_hat", "rad/s", "estimated disturbance"),
+    ("solve_time", "s", "controller: wall time of the NMPC's solve in this step (0 for the LQ kinds)"),
+    ("nmpc_fallbacks", "1", "controller: NMPC steps that fell back to the LQ law so far"),
 )
 SIGNAL_NAMES = tuple(name for name, _u, _d in SIGNALS)
 
@@ -59,7 +61,7 @@ PLANT_SIGNALS = ("x_c", "z_c", "floor_z", "altitude", "altitude_deviation", "u",
 #: Component that computes each column of a row, for the divergence message.
 _ROW_NAMES = ("time",) + SIGNAL_NAMES
 _ROW_OWNER = {name: ("plant" if name in PLANT_SIGNALS or name == "altitude_error" else
-                     "controller" if name in ("beta", "nu") else
+                     "controller" if name in ("beta", "nu", "solve_time", "nmpc_fallbacks") else
                      "estimator" if name.endswith("_hat") else "master") for name in _ROW_NAMES}
 
 
@@ -91,7 +93,7 @@ def iterate_reference(plant_values: dict, estimator_values: dict, controller_val
         x0, x1, x2, x3, x4 = estimator.x_hat.tolist()  # Python floats, one call
         return (t, p.x_c, p.z_c, p.floor_z, p.altitude, p.altitude - y_d, p.altitude_deviation, beta, nu,
                 p.u, p.w, p.q, p.theta_c, p.theta, p.theta_star, p.f,
-                x0, x1, x2, x3, x4, estimator.f_hat)
+                x0, x1, x2, x3, x4, estimator.f_hat, controller.solve_time, float(controller.nmpc_fallbacks))
 
     def check(r):  # after the row is yielded, so that the caller keeps the row where a run stops
         check_finite(_ROW_OWNER, _ROW_NAMES, r, r[0])

@@ -8,6 +8,11 @@ run both step.  Two modes:
   (same code as ``estimator.fmu``) driven by the measured altitude deviation
   and the applied beta, so the one unit closes the loop on its own.
 
+``kind = nmpc`` replaces beta = sat(K x_hat) by the receding-horizon law of
+:mod:`auv_cosim.nmpc` on the same x_hat; a step it cannot solve in time falls
+back to the LQ law, saturated and rate-limited like the NMPC's own command,
+and is counted in ``nmpc_fallbacks``.
+
 The speed loop holds u near u0 (MODEL-NOTES: the paper gives no nu law):
 nu = nu0 + k_p (u0 - u) + k_i int (u0 - u) dt, nu0 the surge trim of
 :func:`~auv_cosim.vehicle.trim_propeller_rate`.
@@ -20,11 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .estimation import StateEstimator
+from .estimation import EstimatorModelParams, StateEstimator
+from .linear_model import propeller_moment_bias
 from .lqg import DesignParams, lqg_ltr_design
 from .vehicle import VehicleParams, saturate, trim_propeller_rate
 
-CONTROLLER_KINDS = ("lqg_ltr", "fw_lqg")
+CONTROLLER_KINDS = ("lqg_ltr", "fw_lqg", "nmpc")
 
 
 def _s(default, unit, description):
@@ -82,11 +88,17 @@ class Controller:
         speed_loop: SpeedLoopParams | None = None,
         weights=None,
         gating=None,
+        nmpc=None,
+        estimator_model: EstimatorModelParams | None = None,
     ):
+        """``nmpc``: :class:`~auv_cosim.nmpc.NmpcParams` of ``kind = nmpc``; ``estimator_model``: what the
+        internal estimator's model contains (:class:`~auv_cosim.estimation.EstimatorModelParams`)."""
         if kind not in CONTROLLER_KINDS:
             raise ValueError(f"controller kind {kind!r} is not one of {', '.join(CONTROLLER_KINDS)}")
         if not (math.isfinite(beta_max) and beta_max > 0.0):
             raise ValueError(f"beta_max={beta_max!r} must be > 0 rad")
+        estimator_model = estimator_model or EstimatorModelParams()
+        estimator_model.validate()  # in state feedback too, where it is unused: a bad value is an error either way
         self.kind = kind
         self.beta_max = beta_max
         self.output_feedback = output_feedback or kind == "fw_lqg"
@@ -99,14 +111,28 @@ class Controller:
 
             self.fw = FwLqgController(fw_lqg_design(vehicle, design, weights))
         elif self.output_feedback:
+            # the propeller's moment at the trim the speed loop holds (the unscaled vehicle's, docs/modelling.md)
+            bias = propeller_moment_bias(vehicle, design.u0) if estimator_model.propeller_moment_model else None
             self.estimator = StateEstimator(
-                model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode, gating
+                model_vehicle, self.design.model, self.design.Q_o, self.design.R_o, estimator_mode, gating, bias
             )
         self.K = self.design.K.ravel().copy()
         self._K = tuple(self.K.tolist())  # for wing_angle's scalar sum
         self.speed = SpeedLoop(vehicle, design.u0, speed_loop or SpeedLoopParams())
         self.beta = 0.0
         self.beta_unsaturated = 0.0
+        #: NMPC: wall time of the last step's solve (s; 0 for the LQ kinds) and the steps that fell back so far
+        self.solve_time = 0.0
+        self.nmpc_fallbacks = 0
+        self.nmpc = None
+        if kind == "nmpc":
+            from .nmpc import NmpcParams, NmpcWingLaw, terminal_weight
+
+            nmpc = nmpc or NmpcParams()
+            nmpc.validate()
+            model = self.design.model
+            self.nmpc = NmpcWingLaw(model_vehicle, nmpc, beta_max, float(model.A[2, 4]), float(model.A[4, 4]),
+                                    terminal_weight(model_vehicle, design.u0, design.disturbance, nmpc))
 
     @property
     def nu(self) -> float:
@@ -133,6 +159,8 @@ class Controller:
         beta applied over the step just ended; ``valid`` False (no new valid
         altimeter sample) makes it predict without updating.
         """
+        if self.nmpc is not None:
+            return self._nmpc_step(h, u, x_hat, y, valid)
         if self.fw is not None:
             self.beta_unsaturated = self.fw.step(h, y, valid)
             self.beta = saturate(self.beta_unsaturated, self.beta_max)
@@ -143,15 +171,41 @@ class Controller:
         self.speed.step(h, u)
         return self.beta, self.speed.nu
 
+    def _nmpc_step(self, h: float, u: float, x_hat, y, valid: bool) -> tuple[float, float]:
+        """kind = nmpc: the NMPC's beta for the next step, or the LQ law's on a fallback (module docstring)."""
+        if self.estimator is not None:
+            x_hat = self.estimator.step(h, self.beta, y, valid)
+        beta_prev = self.beta
+        nu = self.speed.step(h, u)  # first: the prediction holds the nu of the coming step
+        x = x_hat.tolist() if isinstance(x_hat, np.ndarray) else [float(v) for v in x_hat]
+        law = self.nmpc
+        beta = law.step(h, x, u, nu, beta_prev, law.c_f * x[4])
+        self.solve_time = law.solve_time
+        if beta is None:
+            self.nmpc_fallbacks += 1
+            self.wing_angle(x)  # beta_unsaturated = K x_hat
+            rate = law.params.nmpc_beta_rate_max * h
+            beta = saturate(min(beta_prev + rate, max(beta_prev - rate, self.beta_unsaturated)), self.beta_max)
+            law.after_fallback(beta)
+        else:
+            self.beta_unsaturated = beta
+        self.beta = beta
+        return self.beta, nu
+
     def get_state(self) -> tuple:
         """Copy of the whole hidden state."""
         est = None if self.estimator is None else self.estimator.get_state()
         fw = None if self.fw is None else self.fw.get_state()
-        return (self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw)
+        nmpc = None if self.nmpc is None else (self.nmpc.get_state(), self.solve_time, self.nmpc_fallbacks)
+        return (self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw, nmpc)
 
     def set_state(self, state: tuple) -> None:
-        self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw = state
+        self.beta, self.beta_unsaturated, self.speed.integral, self.speed.nu, est, fw, *rest = state
         if est is not None:
             self.estimator.set_state(est)
         if fw is not None:
             self.fw.set_state(fw)
+        nmpc = rest[0] if rest else None
+        if nmpc is not None:
+            law_state, self.solve_time, self.nmpc_fallbacks = nmpc
+            self.nmpc.set_state(law_state)

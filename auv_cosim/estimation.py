@@ -123,6 +123,21 @@ class GatingParams:
                              " must be an integer >= 1")
 
 
+@dataclass(frozen=True)
+class EstimatorModelParams:
+    """What the estimator's model contains beyond the paper's (docs/modelling.md)."""
+
+    propeller_moment_model: int = _g(
+        0, "1", "1: the model includes the propeller's pitch moment at the trim (Eq. 7), as the plant applies it; "
+                "0: the paper's model (Eqs. 15, 26-27) without it")
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid value."""
+        if self.propeller_moment_model not in (0, 1):
+            raise ValueError(f"parameter propeller_moment_model={self.propeller_moment_model!r} must be 0 (the paper's "
+                             "estimator model) or 1 (with the propeller's pitch moment)")
+
+
 @jit
 def linear_prediction(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, beta: float, out: np.ndarray) -> None:
     """One-step prediction of the sampled linear model into ``out``: x_{k+1|k} = Phi x_k + Gamma beta.
@@ -147,21 +162,37 @@ def corrected_estimate(prior: np.ndarray, gain: np.ndarray, innovation: float, o
 
 
 @jit
+def floor_relative_rates(u: float, w: float, q: float, th: float, xf: float, c_f: float, a_f: float) -> tuple:
+    """(theta', k', x_f') of the floor-relative state: Eqs. (13), (11) and (14).
+
+    theta = theta_c - theta* gives theta' = q + f with f = C_f x_f (Eq. 13 and the
+    disturbance model 14); the altitude deviation k moves with the body velocity's
+    component along the floor normal, k' = u sin(theta) - w cos(theta) (Eq. 11);
+    x_f' = A_f x_f (Eq. 14 without its noise).  The EKF (at u = u0) and the NMPC's
+    prediction (at the predicted u) share these lines.
+    """
+    return q + c_f * xf, u * math.sin(th) - w * math.cos(th), a_f * xf
+
+
+@jit
 def estimator_rates(c: tuple, w: float, q: float, th: float, xf: float, wing: tuple) -> tuple:
     """Eqs. (26)-(27) on scalars: (w', q', theta', k', x_f') of the EKF model.
 
     ``c``: :attr:`NonlinearEstimatorModel.constants`; ``wing``: the held wing
     terms :func:`~auv_cosim.vehicle._wing_input_terms` of beta
     (``_wing_kernel(_wing_input_terms(constants, beta), u, w)`` is ``wing_force(p, u, w, beta)``).
+    ``b_w``, ``b_q``: the propeller's pitch moment at the trim through
+    (M_I^p)^{-1} (:func:`propeller_moment_bias`), zero in the paper's EKF.
     """
-    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f = c
+    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f, b_w, b_q = c
     _xw, zw, mw = _wing_kernel(wing, u0, w)
+    d_theta, d_k, d_xf = floor_relative_rates(u0, w, q, th, xf, c_f, a_f)
     return (
-        a00 * w + a01 * q + m00 * zw + m01 * mw,
-        a10 * w + a11 * q + m10 * zw + m11 * mw,
-        q + c_f * xf,
-        u0 * math.sin(th) - w * math.cos(th),
-        a_f * xf,
+        a00 * w + a01 * q + m00 * zw + m01 * mw + b_w,
+        a10 * w + a11 * q + m10 * zw + m11 * mw + b_q,
+        d_theta,
+        d_k,
+        d_xf,
     )
 
 
@@ -196,7 +227,7 @@ def estimator_jacobian(c: tuple, wing: tuple, w: float, th: float) -> np.ndarray
     :func:`~auv_cosim.vehicle._wing_kernel_dw`.  ``c``, ``wing``: as for
     :func:`estimator_rates`.
     """
-    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f = c
+    a00, a01, a10, a11, m00, m01, m10, m11, c_f, u0, a_f, _b_w, _b_q = c
     dz, dm = _wing_kernel_dw(wing, u0, w)
     jac = np.zeros((5, 5))
     jac[0, 0] = a00 + (m00 * dz + m01 * dm)
@@ -295,16 +326,20 @@ class NonlinearEstimatorModel:
     x = (w, q, theta, k, x_f); u0 is the nominal surge speed of Eq. (27).
     """
 
-    def __init__(self, vehicle: VehicleParams, model: LinearModel):
+    def __init__(self, vehicle: VehicleParams, model: LinearModel, bias: np.ndarray | None = None):
+        """``bias``: the affine term b of :func:`~auv_cosim.linear_model.propeller_moment_bias` (its w and q
+        entries enter Eqs. 26-27); None or zeros for the paper's EKF."""
         self.vehicle = vehicle
         self.u0 = model.u0
         self.a = model.A[:2, :2].copy()
         self.minv = np.linalg.inv(heave_pitch_inertia(vehicle))
         self.c_f = float(model.A[2, 4])
         self.a_f = float(model.A[4, 4])
-        #: the constants ``c`` of :func:`estimator_rates`: A[:2, :2] and M^{-1} by rows, C_f, u0, a_f, as
-        #: Python floats (the same IEEE products as the arrays)
-        self.constants = tuple(float(v) for v in (*self.a.ravel(), *self.minv.ravel(), self.c_f, self.u0, self.a_f))
+        b_w, b_q = (0.0, 0.0) if bias is None else (float(bias[0]), float(bias[1]))
+        #: the constants ``c`` of :func:`estimator_rates`: A[:2, :2] and M^{-1} by rows, C_f, u0, a_f, the
+        #: propeller bias (b_w, b_q), as Python floats (the same IEEE products as the arrays)
+        self.constants = tuple(float(v) for v in (*self.a.ravel(), *self.minv.ravel(), self.c_f, self.u0, self.a_f,
+                                                  b_w, b_q))
 
     def derivatives(self, x: np.ndarray, beta: float) -> np.ndarray:
         """dx/dt of x = (w, q, theta, k, x_f), Eqs. (26)-(27)."""
@@ -340,7 +375,9 @@ class StateEstimator:
     SUBSTEPS = 2
 
     def __init__(self, vehicle: VehicleParams, model: LinearModel, Q_o: np.ndarray, R_o: float, mode: str = "linear",
-                 gating: GatingParams | None = None):
+                 gating: GatingParams | None = None, bias: np.ndarray | None = None):
+        """``bias``: a known constant term b of the model's rates, x' = A x + B beta + b
+        (:func:`~auv_cosim.linear_model.propeller_moment_bias`); None: the paper's model."""
         if mode not in ESTIMATOR_MODES:
             raise ValueError(f"estimator mode {mode!r} is not one of {', '.join(ESTIMATOR_MODES)}")
         gating = gating or GatingParams()
@@ -351,8 +388,10 @@ class StateEstimator:
         self.R_o = R_o
         self.gate = float(gating.innovation_gate)
         self.max_consecutive_rejections = int(gating.max_consecutive_rejections)
-        self.nonlinear = NonlinearEstimatorModel(vehicle, model)
+        self.bias = None if bias is None else np.array(bias, dtype=float).reshape(5)
+        self.nonlinear = NonlinearEstimatorModel(vehicle, model, self.bias)
         self._filters: dict[float, SampledFilter] = {}
+        self._bias_steps: dict[float, np.ndarray] = {}  #: linear mode: int_0^h e^{A s} ds b per step
         self.x_hat = np.zeros(5)
         self._prior = np.empty(5)
         self.P: np.ndarray | None = None
@@ -379,6 +418,14 @@ class StateEstimator:
         self._last_filter = (h, filt)
         return filt
 
+    def _bias_step(self, h: float) -> np.ndarray:
+        """The zero-order-hold effect of the constant bias b over ``h``: int_0^h e^{A s} ds b."""
+        key = round(h, 12)
+        step = self._bias_steps.get(key)
+        if step is None:
+            step = self._bias_steps[key] = zoh_input_matrix(self.model.A, self.bias.reshape(5, 1), h).ravel()
+        return step
+
     def step(self, h: float, beta: float, y: float, valid: bool = True) -> np.ndarray:
         """Advance one step: predict over ``h`` with ``beta`` held, update with ``y`` at the end.
 
@@ -397,6 +444,8 @@ class StateEstimator:
         prior = self._prior  # scratch: x_hat itself is a new array each step
         if self.mode == "linear":
             linear_prediction(filt.Phi, filt.Gamma, self.x_hat, float(beta), prior)
+            if self.bias is not None:
+                prior += self._bias_step(h)
         elif self.mode == "paper_ekf":
             self.nonlinear.propagate(self.x_hat, beta, h, self.SUBSTEPS, prior)
         # Scalars as Python floats: cheaper than numpy scalars, and the same IEEE results.

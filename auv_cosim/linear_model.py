@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .vehicle import VehicleParams
+from .vehicle import VehicleParams, propeller_force, trim_propeller_rate
 
 STATE_NAMES = ("w", "q", "theta", "k", "x_f")
 
@@ -118,3 +118,21 @@ def linear_model(p: VehicleParams, u0: float, disturbance: DisturbanceModel | No
     C = np.zeros((1, 5))
     C[0, 3] = 1.0
     return LinearModel(A=A, B=B, G=G, C=C, u0=float(u0))
+
+
+def propeller_moment_bias(p: VehicleParams, u0: float, nu: float | None = None) -> np.ndarray:
+    """The affine term b of x' = A x + B beta + b for the propeller's pitch moment at the trim (5-vector).
+
+    Eq. (7) adds -rho |nu| nu D_p^5 K_Q(J) to the pitch row of the vehicle; at
+    the trim (u = u0, w = 0, nu = nu0 of :func:`~auv_cosim.vehicle.trim_propeller_rate`,
+    J = u0 / (nu0 D_p)) it is a constant moment M_p0 (about -17 N.m at 2 m/s),
+    which Eq. (10) leaves out.  b = (M_I^p)^{-1} (Z_p0, M_p0) in the w and q rows
+    (Z_p0 = -rho |nu| D^3 w C_n = 0 at w = 0), zero elsewhere; zero when the
+    vehicle's ``propeller_pitch_moment`` is 0.  ``nu``: the propeller rate (rev/s),
+    default the surge trim at u0.
+    """
+    nu0 = trim_propeller_rate(p, u0) if nu is None else float(nu)
+    _x, z_p, m_p = propeller_force(p, u0, 0.0, nu0)
+    b = np.zeros(5)
+    b[:2] = np.linalg.solve(heave_pitch_inertia(p), np.array([z_p, m_p]))
+    return b

@@ -13,9 +13,11 @@ import math
 from dataclasses import fields
 
 from .controller import CONTROLLER_KINDS, Controller, SpeedLoopParams
-from .estimation import ESTIMATOR_MODES, GatingParams, StateEstimator
+from .estimation import ESTIMATOR_MODES, EstimatorModelParams, GatingParams, StateEstimator
 from .fwlqg import FrequencyWeights
+from .linear_model import propeller_moment_bias
 from .lqg import DesignParams, lqg_ltr_design
+from .nmpc import NmpcParams
 from .plant import Plant, PlantConfig
 from .vehicle import VehicleParams
 
@@ -33,6 +35,7 @@ DESIGN_SCHEMA = _schema(DesignParams)
 ESTIMATOR_SCHEMA = (
     [("mode", str, "linear", "", "estimator: " + ", ".join(ESTIMATOR_MODES))] + DESIGN_SCHEMA + VEHICLE_SCHEMA
     + _schema(GatingParams)
+    + _schema(EstimatorModelParams)
 )
 CONTROLLER_SCHEMA = (
     [
@@ -48,6 +51,9 @@ CONTROLLER_SCHEMA = (
     # limit of the same name belongs to the plant only.
     + [entry for entry in VEHICLE_SCHEMA if entry[0] != "beta_max"]
     + _schema(GatingParams)
+    # after every earlier entry, so that the earlier ones keep their order (and the FMUs their value references)
+    + _schema(EstimatorModelParams)
+    + _schema(NmpcParams)
 )
 
 #: The FMI 2.0 Integer range (fmi2Integer is a 32-bit int): every path refuses an int parameter outside it.
@@ -111,7 +117,12 @@ def make_estimator(values: dict) -> StateEstimator:
     design_params = _pick(DesignParams, v)
     design = lqg_ltr_design(vehicle, design_params)
     model_vehicle = vehicle.with_scaled_hydrodynamics(design_params.hydro_scale)
-    return StateEstimator(model_vehicle, design.model, design.Q_o, design.R_o, v["mode"], _pick(GatingParams, v))
+    model = _pick(EstimatorModelParams, v)
+    model.validate()
+    # the propeller's moment at the trim the speed loop holds (the unscaled vehicle's, docs/modelling.md)
+    bias = propeller_moment_bias(vehicle, design_params.u0) if model.propeller_moment_model else None
+    return StateEstimator(model_vehicle, design.model, design.Q_o, design.R_o, v["mode"], _pick(GatingParams, v),
+                          bias)
 
 
 def make_controller(values: dict) -> Controller:
@@ -133,4 +144,6 @@ def make_controller(values: dict) -> Controller:
         speed_loop=_pick(SpeedLoopParams, v),
         weights=_pick(FrequencyWeights, v),
         gating=_pick(GatingParams, v),
+        nmpc=_pick(NmpcParams, v),
+        estimator_model=_pick(EstimatorModelParams, v),
     )

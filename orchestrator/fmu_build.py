@@ -41,6 +41,9 @@ FMU_SCRIPTS = {
 
 #: What the bundled code imports at run time (a host must provide these).
 REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
+#: What one FMU needs beyond :data:`REQUIREMENTS`: the controller's kind = nmpc solves with CasADi (imported
+#: only for that kind).
+COMPONENT_REQUIREMENTS = {"controller": ("casadi>=3.6",)}
 
 #: Model options given to pythonfmu (the adapter saves the whole hidden state, see auv_fmu_adapter).
 MODEL_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
@@ -152,7 +155,8 @@ def _stage(component: str, staging: Path, library_dir: Path) -> Path:
     shutil.copy2(ADAPTER_FILE, staging / ADAPTER_FILE.name)
     shutil.copytree(library_dir, staging / "auv_cosim",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    (staging / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n")
+    requirements = REQUIREMENTS + COMPONENT_REQUIREMENTS.get(component, ())
+    (staging / "requirements.txt").write_text("\n".join(requirements) + "\n")
     from auv_fmu_adapter import LIBRARY_DIGEST_FILE, library_digest
 
     (staging / LIBRARY_DIGEST_FILE).write_text(library_digest(staging / "auv_cosim") + "\n")

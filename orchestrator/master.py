@@ -52,6 +52,8 @@ SIGNAL_SOURCES = {
     "altitude_error": ("plant", "altitude_error"),
     "beta": ("controller", "beta"),
     "nu": ("controller", "nu"),
+    "solve_time": ("controller", "solve_time"),
+    "nmpc_fallbacks": ("controller", "nmpc_fallbacks"),
     **{name: ("estimator", name) for name in ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat", "f_hat")},
 }
 assert set(SIGNAL_SOURCES) == set(SIGNAL_NAMES)

@@ -54,10 +54,11 @@ def build_slave_fmu(dest: Path) -> Path:
     from orchestrator.fmu_build import _rewrite_member, add_units
     from orchestrator.system_fmu.status_shim import install_status_shim
 
-    from orchestrator.fmu_build import REQUIREMENTS
+    from orchestrator.fmu_build import COMPONENT_REQUIREMENTS, REQUIREMENTS
 
     requirements = dest.parent / "requirements.txt"
-    requirements.write_text("\n".join(REQUIREMENTS + SYSTEM_REQUIREMENTS) + "\n")
+    inner = tuple(r for extra in COMPONENT_REQUIREMENTS.values() for r in extra)  # the FMUs it runs inside
+    requirements.write_text("\n".join(REQUIREMENTS + inner + SYSTEM_REQUIREMENTS) + "\n")
     packages = [Path(auv_cosim.__file__).parent, Path(orchestrator.__file__).parent, requirements]
     path_before = list(sys.path)
     try:

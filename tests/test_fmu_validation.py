@@ -92,7 +92,9 @@ def test_archive_has_experiment_documentation_requirements_and_the_same_library(
         assert "documentation/index.html" in names
         assert "Eq" in archive.read("documentation/index.html").decode()
         requirements = archive.read("resources/requirements.txt").decode().split()
-        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"}
+        # casadi: the controller's kind = nmpc only (orchestrator/fmu_build.py COMPONENT_REQUIREMENTS)
+        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"} | ({"casadi"} if component == "controller"
+                                                                               else set())
         assert f"resources/auv_{component}_fmu.py" in names
         digest = archive.read("resources/auv_cosim.sha256").decode().strip()
     # One library for all three: the same content digest in every FMU.

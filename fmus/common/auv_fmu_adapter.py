@@ -442,7 +442,7 @@ class ComponentSlave(Fmi2Slave):
         except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
             self.model = None
             self.failure = (f"{self.instance_name}: cannot build the {self.component}: {exc} "
-                            "(the Python that runs this FMU needs numpy and scipy)")
+                            "(the Python that runs this FMU needs the packages of its resources/requirements.txt)")
             self._error(self.failure)
         except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
             self.model = None

@@ -4,14 +4,22 @@ A thin adapter over :class:`auv_cosim.controller.Controller` built by
 :func:`auv_cosim.parameters.make_controller`.  ``output_feedback = 0``: state
 feedback from an estimator's x_hat inputs; ``output_feedback = 1``: an
 internal estimator (same code as estimator.fmu) driven by the measured
-altitude deviation, so this FMU closes the loop on its own.
+altitude deviation, so this FMU closes the loop on its own.  ``kind = nmpc``:
+the receding-horizon law of :mod:`auv_cosim.nmpc` (needs CasADi, see
+resources/requirements.txt); outputs ``solve_time`` and ``nmpc_fallbacks``,
+and a fallback to the LQ law is logged as a warning (the first, then every
+:data:`FALLBACK_LOG_EVERY`-th) with its reason.
 """
+
+from pythonfmu.enums import Fmi2Status
 
 from auv_fmu_adapter import ComponentSlave, hold_module_dict, tuple_getter
 
 hold_module_dict(globals())  # pythonfmu 0.7.0 refcount bug, see auv_fmu_adapter.hold_module_dict
 
 _STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
+#: after the first fallback of the NMPC, every this many are logged
+FALLBACK_LOG_EVERY = 100
 _pick_state = tuple_getter(_STATE_INPUTS)
 
 
@@ -34,6 +42,8 @@ class AuvController(ComponentSlave):
         ("beta", "rad", "wing angle command, saturated at beta_max", 0.0),
         ("nu", "rev/s", "propeller rate command", 0.0),
         ("beta_unsaturated", "rad", "wing angle K x_hat before saturation", 0.0),
+        ("solve_time", "s", "wall time of the NMPC's solve in this step (0 for the LQ kinds)", 0.0),
+        ("nmpc_fallbacks", "1", "NMPC steps that fell back to the LQ law so far", 0.0),
     )
 
     @classmethod
@@ -42,9 +52,16 @@ class AuvController(ComponentSlave):
 
     def advance(self, step_size):
         values = self.values
-        self.model.step(step_size, values["u"], x_hat=_pick_state(values), y=values["altitude_deviation"],
-                        valid=values["altitude_valid"] >= 0.5)
+        model = self.model
+        fallbacks = model.nmpc_fallbacks
+        model.step(step_size, values["u"], x_hat=_pick_state(values), y=values["altitude_deviation"],
+                   valid=values["altitude_valid"] >= 0.5)
+        if model.nmpc_fallbacks != fallbacks and (model.nmpc_fallbacks == 1
+                                                   or model.nmpc_fallbacks % FALLBACK_LOG_EVERY == 0):
+            self.log(f"{self.instance_name}: NMPC fell back to the LQ law ({model.nmpc.status}); "
+                     f"{model.nmpc_fallbacks} fallback(s) so far", Fmi2Status.warning)
 
     @classmethod
     def outputs_of(cls, controller):
-        return controller.beta, controller.nu, controller.beta_unsaturated
+        return (controller.beta, controller.nu, controller.beta_unsaturated, controller.solve_time,
+                float(controller.nmpc_fallbacks))

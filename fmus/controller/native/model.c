@@ -14,6 +14,8 @@
 
 #include "model.h"
 
+/* kind = nmpc (auv_cosim.nmpc) is not in the native build: the kind check refuses it; its outputs solve_time and
+ * nmpc_fallbacks stay 0 here */
 static const char *const KIND_NAMES[] = {"lqg_ltr", "fw_lqg"};
 
 static AuvDesignParams design_of(const ModelVariables *v)
@@ -79,6 +81,12 @@ Status model_exit_initialization(ModelInstance *m)
     }
     if (!(isfinite(v->beta_max) && v->beta_max > 0.0)) {
         model_error(m, "invalid parameter: beta_max=%.17g must be > 0 rad", v->beta_max);
+        return Error;
+    }
+    if (v->propeller_moment_model != 0) {
+        /* the Python controller's internal estimator has the option (auv_cosim.estimation), this build not yet */
+        model_error(m, "invalid parameter: controller parameter propeller_moment_model=%d: the native build does not "
+                       "have the propeller-moment estimator model yet (only 0)", (int)v->propeller_moment_model);
         return Error;
     }
     h->beta_max = v->beta_max;

@@ -60,6 +60,12 @@ Status model_exit_initialization(ModelInstance *m)
                     v->mode);
         return Error;
     }
+    if (v->propeller_moment_model != 0) {
+        /* auv_cosim.estimation has the option, this build not yet */
+        model_error(m, "invalid parameter: estimator parameter propeller_moment_model=%d: the native build does not "
+                       "have the propeller-moment estimator model yet (only 0)", (int)v->propeller_moment_model);
+        return Error;
+    }
     AuvVehicle vehicle, model_vehicle;
     AUV_VEHICLE_FROM_VARIABLES(&vehicle, v);
     AuvDesignParams design = {v->u0, v->R_c, v->R_o, v->A_d, v->G_d, v->hydro_scale};
