@@ -84,3 +84,19 @@ def native_fmus(tmp_path_factory):
     from orchestrator.native_build import build_native_fmus
 
     return build_native_fmus(tmp_path_factory.mktemp("native"))
+
+
+@_pytest.fixture(scope="session")
+def native_system_ssp(native_fmus, tmp_path_factory):
+    """build/system-native.ssp equivalent: the SSD and scenarios over the three native FMUs (also an FMU)."""
+    from pathlib import Path
+
+    from orchestrator.system_build import COMPONENTS, build_system_ssp
+
+    missing = [c for c in COMPONENTS if c not in native_fmus]
+    if missing:
+        _pytest.skip(f"no native build of {', '.join(missing)}")
+    repo = Path(__file__).resolve().parent.parent
+    out = tmp_path_factory.mktemp("system_native") / "system-native.ssp"
+    return build_system_ssp(out, {c: native_fmus[c] for c in COMPONENTS}, repo / "ssp" / "SystemStructure.ssd",
+                            repo / "ssp" / "scenarios")
