@@ -19,9 +19,10 @@ and compares each run with its stored reference ``<scenario>_ref.csv`` /
 Parameters of a run: the scenario's values.  The SSP's own components get
 every schema parameter (the scenario's, else the schema default), as the
 report's runs do.  A replaced component gets its own declared start values
-(modelDescription.xml) overlaid with the scenario's values of the parameters
-it has; the scenario's parameters it lacks are not set and are listed in
-:attr:`Regression.notes` (a foreign controller keeps its own tuning there).
+(modelDescription.xml) overlaid with the scenario's values, so nothing of the
+SSP's default scenario leaks into it; it must have every parameter the
+scenarios (and the SSD's bindings, which the master applies first) set, by
+name, as with ``simulate --replace``.
 
 :func:`update_references` rewrites the references that moved after an
 intended change.  :func:`format_table`, :func:`junit_xml`,
@@ -162,7 +163,7 @@ def read_stored(directory: str, name: str):
     return opts, reference
 
 
-def check_components(ssp_path: str, replace: dict) -> dict:
+def check_components(ssp_path: str, replace: dict) -> tuple[dict, dict]:
     """Raise the one-line :class:`UserError` a run would for a replacement that does not fit the SSP.
 
     The same checks as ``simulate --replace`` (:func:`orchestrator.master.replace_components`,
@@ -172,7 +173,8 @@ def check_components(ssp_path: str, replace: dict) -> dict:
     have every output the master records and every parameter of the
     library's schema (which each run sets): an SSP built before the library
     changed would otherwise fail each scenario the same way.  Returns the
-    replacements' model descriptions, ``{component: fmpy ModelDescription}``.
+    replacements' model descriptions, ``{component: fmpy ModelDescription}``,
+    and the parameters the SSD's bindings set, ``{component: set of names}``.
     """
     from auv_cosim.parameters import SCHEMAS
 
@@ -197,7 +199,11 @@ def check_components(ssp_path: str, replace: dict) -> dict:
             if missing:
                 raise UserError(f"{ssp_path}: {source} has no parameter {', '.join(map(repr, missing))} of the "
                                 "library's schema: rebuild it (auv-cosim build)")
-        return {component: fmus.model_descriptions[component] for component in replace}
+        bound = {}
+        for parameter in system.bindings:
+            component, _, name = parameter.name.partition(".")
+            bound.setdefault(component, set()).add(name)
+        return {component: fmus.model_descriptions[component] for component in replace}, bound
 
 
 def declared_parameters(description) -> dict:
@@ -206,25 +212,37 @@ def declared_parameters(description) -> dict:
             if v.causality == "parameter" and v.variability != "constant" and v.start is not None}
 
 
-def run_values(scenario_values: dict, replaced_parameters: dict) -> tuple[dict, dict]:
-    """The parameters of one run, and the scenario's parameters a replaced component does not have.
+def run_values(scenario_values: dict, replaced_parameters: dict) -> dict:
+    """The parameters of one run, ``{component: {name: value}}``.
 
-    ``replaced_parameters``: ``{component: declared_parameters(its FMU)}``.
-    Returns ``({component: {name: value}}, {component: [names not set]})``:
-    a replaced component's declared start values overlaid with the
-    scenario's values it has; the others the scenario's values (the report's
+    ``replaced_parameters``: ``{component: declared_parameters(its FMU)}``; a
+    replaced component gets its declared start values overlaid with the
+    scenario's, the others the scenario's values (the report's
     :func:`~orchestrator.report.simulate` fills in the schema defaults).
     """
-    values, skipped = {}, {}
+    values = {}
     for component in COMPONENTS:
         own = dict(scenario_values.get(component, {}))
-        if component not in replaced_parameters:
-            values[component] = own
-            continue
-        declared = replaced_parameters[component]
-        values[component] = {**declared, **{k: v for k, v in own.items() if k in declared}}
-        skipped[component] = sorted(k for k in own if k not in declared)
-    return values, skipped
+        values[component] = {**replaced_parameters[component], **own} if component in replaced_parameters else own
+    return values
+
+
+def check_parameters(replace: dict, descriptions: dict, scenarios: dict, bound: dict) -> None:
+    """Refuse, in one line, a replacement without a parameter that the scenarios or the SSD's bindings set."""
+    for component, description in descriptions.items():
+        names = {v.name for v in description.modelVariables if v.causality == "parameter"}
+        setters = {}
+        for scenario, (_description, values) in scenarios.items():
+            for name in values.get(component, {}):
+                setters.setdefault(name, []).append(scenario)
+        for name in bound.get(component, ()):
+            setters.setdefault(name, []).append("the SSD's bindings")
+        missing = sorted(name for name in setters if name not in names)
+        if missing:
+            by = sorted({who for name in missing for who in setters[name]}, key=lambda w: (w.startswith("the"), w))
+            shown = ", ".join(by[:4]) + (f" and {len(by) - 4} more" if len(by) > 4 else "")
+            raise UserError(f"--replace {component}={replace[component]}: has no parameter "
+                            f"{', '.join(missing)} (set by {shown}); the scenario's parameters are set by name")
 
 
 # ----------------------------------------------------------------------------------------------- running
@@ -458,7 +476,6 @@ class Regression:
     replace: dict
     reference_directory: str
     tolerances: Tolerances
-    notes: list  #: one line each: scenario parameters a replaced component does not have
     seconds: float
     where: str  #: "serial", "embedded Dask cluster (N workers)" or the scheduler's address
     tasks: dict = field(default_factory=dict)  #: {name: ScenarioTask}, for update_references
@@ -515,19 +532,15 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
         stored = {name: read_stored(reference_directory, name) for name in scenarios}
     except ValueError as exc:  # RegressError, or a scenario file the library refuses
         raise UserError(str(exc)) from None
-    descriptions = check_components(ssp_path, given)  # the paths as given, for the messages of simulate --replace
+    descriptions, bound = check_components(ssp_path, given)  # the paths as given: simulate's messages
+    check_parameters(given, descriptions, scenarios, bound)
     replaced_parameters = {c: declared_parameters(d) for c, d in descriptions.items()}
 
-    tasks, skipped_by = {}, {}
+    tasks = {}
     for name, (_description, scenario_values) in scenarios.items():
-        values, skipped = run_values(scenario_values, replaced_parameters)
-        for component, names in skipped.items():
-            for parameter in names:
-                skipped_by.setdefault((component, parameter), []).append(name)
+        values = run_values(scenario_values, replaced_parameters)
         opts = stored[name][0] if stored[name] else {"StopTime": DEFAULT_STOP_TIME, "StepSize": DEFAULT_STEP}
         tasks[name] = ScenarioTask(name, values, float(opts["StopTime"]), float(opts["StepSize"]), ssp_path, replace)
-    notes = [f"{component} ({os.path.basename(replace[component])}) has no parameter {parameter!r}: not set in "
-             f"{_scenario_list(names)}" for (component, parameter), names in sorted(skipped_by.items())]
 
     outcomes = run_tasks(list(tasks.values()), workers, scheduler, serial, progress)
     results = []
@@ -540,13 +553,8 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
         where = f"Dask scheduler {scheduler}"
     else:
         where = f"embedded Dask cluster ({min(workers or os.cpu_count() or 1, len(tasks))} workers)"
-    return Regression(results, ssp_path, replace, reference_directory, tolerances, notes,
+    return Regression(results, ssp_path, replace, reference_directory, tolerances,
                       time.perf_counter() - started, where, tasks)
-
-
-def _scenario_list(names: list) -> str:
-    return f"{len(names)} scenarios ({', '.join(names[:3])}{', ...' if len(names) > 3 else ''})" if len(names) > 1 \
-        else names[0]
 
 
 # ----------------------------------------------------------------------------------------------- updating
@@ -664,8 +672,7 @@ def junit_xml(regression: Regression) -> bytes:
     properties = ET.SubElement(suite, "properties")
     for key, value in [("ssp", regression.ssp_path), ("references", regression.reference_directory),
                        ("tolerances", regression.tolerances.describe()), ("where", regression.where)] + \
-            [(f"replace.{c}", p) for c, p in sorted(regression.replace.items())] + \
-            [(f"note.{i}", note) for i, note in enumerate(regression.notes, 1)]:
+            [(f"replace.{c}", p) for c, p in sorted(regression.replace.items())]:
         ET.SubElement(properties, "property", name=key, value=value)
     for r in regression.results:
         case = ET.SubElement(suite, "testcase", classname="auv-cosim.regress", name=r.scenario,
@@ -766,7 +773,7 @@ def _markdown_page(title, facts, rows, regression, figures) -> str:
     def cell(text):
         return str(text).replace("|", "\\|")
 
-    lines = [f"# {title}", ""] + [f"- {k}: `{v}`" for k, v in facts] + [f"- note: {n}" for n in regression.notes]
+    lines = [f"# {title}", ""] + [f"- {k}: `{v}`" for k, v in facts]
     lines += ["", "| " + " | ".join(cell(h) for h in TABLE_HEADINGS) + " |",
               "|" + "|".join(" --- " for _ in TABLE_HEADINGS) + "|"]
     lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
@@ -786,7 +793,7 @@ def _html_page(title, facts, rows, regression, figures) -> str:
            "padding:2px 6px;text-align:right} td:first-child,td:nth-child(2),td:nth-child(3){text-align:left}"
            " .FAIL,.ERROR{background:#fdd}</style></head><body>", f"<h1>{esc(title)}</h1>", "<ul>"]
     out += [f"<li>{esc(k)}: <code>{esc(v)}</code></li>" for k, v in facts]
-    out += [f"<li>note: {esc(n)}</li>" for n in regression.notes] + ["</ul>", "<table>"]
+    out += ["</ul>", "<table>"]
     out.append("<tr>" + "".join(f"<th>{esc(h)}</th>" for h in TABLE_HEADINGS) + "</tr>")
     for row in rows:
         out.append(f"<tr class=\"{esc(row[1])}\">" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>")

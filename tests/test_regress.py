@@ -210,6 +210,17 @@ def test_foreign_controller_that_does_not_fit_is_one_line_exit_2(system_ssp, nat
     assert not (tmp_path / "r.xml").exists()  # nothing ran, nothing written
 
 
+def test_foreign_controller_without_a_scenario_parameter_is_one_line_exit_2(system_ssp, native_fmus, tmp_path,
+                                                                          capsys):
+    # a controller that names its weight otherwise cannot take the scenarios' R_c (nor the SSD's bound fig07 one)
+    fmu = _rewrite_model_description(native_fmus["controller"], tmp_path / "foreign.fmu",
+                                     lambda t: t.replace('<ScalarVariable name="R_c"', '<ScalarVariable name="Rc_weight"'))
+    rc = main(["regress", str(system_ssp), "--replace", f"controller={fmu}", "--scenarios", "fig07", "fig08"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err == [f"auv-cosim regress: error: --replace controller={fmu}: has no parameter R_c (set by "
+                               "fig07, fig08, the SSD's bindings); the scenario's parameters are set by name"], err
+
+
 @pytest.mark.parametrize("argv,expected", [
     (["--scenarios", "fig9*"], "--scenarios 'fig9*' matches no scenario; known: fault_combined"),
     (["--tolerance", "beta=-1"], "--tolerance 'beta=-1': '-1' is not a number >= 0"),

@@ -28,7 +28,7 @@ convergence time and clearance are within their tolerances of the reference's
 reference does.  --tolerance NAME=VALUE: reltol (every signal), a signal name
 (its RelTol) or max_abs_altitude_error / min_altitude (m) / convergence_time (s),
 absolute; inf switches a check off.  A replaced component gets its own start
-values, then the scenario's values of the parameters it has.
+values, then the scenario's (it must have every parameter the scenarios set).
 Exit 0: all pass; 1: a scenario fails or did not run; 2: bad input."""
 
 
@@ -94,8 +94,6 @@ def run(args) -> int:
     result = regress.run_regression(args.ssp, replacement_map(args.replace), args.scenarios, tolerances,
                                     args.references, args.workers, args.scheduler, args.serial,
                                     progress=not args.no_progress and sys.stderr.isatty())
-    for note in result.notes:
-        print(f"note: {note}")
     status = regress.update_references(result, args.references) if args.update else None
     print(regress.format_table(result.results, status))
     print()
