@@ -13,7 +13,9 @@ a C compiler, ``$CC`` or ``cc``).
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.util
 import inspect
 import json
 import math
@@ -41,9 +43,6 @@ FMU_SCRIPTS = {
 
 #: What the bundled code imports at run time (a host must provide these).
 REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
-#: What one FMU needs beyond :data:`REQUIREMENTS`: the controller's kind = nmpc solves with CasADi (imported
-#: only for that kind).
-COMPONENT_REQUIREMENTS = {"controller": ("casadi>=3.6",)}
 
 #: Model options given to pythonfmu (the adapter saves the whole hidden state, see auv_fmu_adapter).
 MODEL_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
@@ -78,8 +77,8 @@ def unit_base(unit: str) -> tuple[dict, float]:
     return {k: v for k, v in exponents.items() if v}, factor
 
 
-def _slave_class(module_name: str):
-    from auv_fmu_adapter import ComponentSlave
+def _slave_class(module_name: str, adapter_name: str = "auv_fmu_adapter"):
+    ComponentSlave = sys.modules[adapter_name].ComponentSlave
 
     module = sys.modules[module_name]
     classes = [
@@ -127,8 +126,34 @@ def add_units(model_description: bytes, units: dict[str, str]) -> bytes:
     # FMI 2.0 element order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
     position = list(root).index(root.find("CoSimulation")) + 1
     root.insert(position, definitions)
+    declare_output_structure(root)
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def declare_output_structure(root) -> None:
+    """ModelStructure as the adapter behaves (pythonfmu 0.7.0 writes ``<Unknown index=.../>`` only).
+
+    Outputs change only in doStep (no direct feedthrough of an input set since the last step), so each
+    ``Outputs/Unknown`` has ``dependencies=""``; those ``initial="calculated"`` from the parameters (the
+    adapter computes them in Initialization Mode) are the ``InitialUnknowns`` (depending on the
+    parameters and inputs, the default of an absent ``dependencies``).
+    """
+    structure = root.find("ModelStructure")
+    outputs = structure.find("Outputs")
+    variables = list(root.iter("ScalarVariable"))
+    indices = []
+    for unknown in outputs.findall("Unknown") if outputs is not None else []:
+        unknown.set("dependencies", "")
+        if variables[int(unknown.get("index")) - 1].get("initial") == "calculated":  # not the exact ones
+            indices.append(unknown.get("index"))
+    for old in structure.findall("InitialUnknowns"):
+        structure.remove(old)
+    if indices:
+        initial = ET.Element("InitialUnknowns")
+        for index in indices:
+            ET.SubElement(initial, "Unknown", index=index)
+        structure.insert(list(structure).index(outputs) + 1, initial)
 
 
 def _rewrite_member(fmu: Path, member: str, transform) -> None:
@@ -148,19 +173,51 @@ def _rewrite_member(fmu: Path, member: str, transform) -> None:
         raise
 
 
-def _stage(component: str, staging: Path, library_dir: Path) -> Path:
-    """Copy the script, the adapter, the library and the requirements into ``staging``."""
+def _source_adapter():
+    """The adapter module of the source tree (its helpers: library digest, start-values file name)."""
+    name = "_auv_fmu_adapter_source"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ADAPTER_FILE)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def module_names(component: str, library_digest: str) -> tuple[str, str]:
+    """``(adapter module, script module)`` names of one build: the sources' names with a content digest.
+
+    pythonfmu imports the script by its module name and the script imports the adapter, once per
+    process: two builds of one FMU with different code must not share those names, or the second FMU
+    runs the first one's code.  Builds of the very same code get the same names (and share the modules).
+    """
+    adapter = hashlib.sha256(ADAPTER_FILE.read_bytes() + b"\0" + library_digest.encode()).hexdigest()[:16]
+    adapter_name = f"{ADAPTER_FILE.stem}_{adapter}"
     script = FMU_SCRIPTS[component]
-    shutil.copy2(script, staging / script.name)
-    shutil.copy2(ADAPTER_FILE, staging / ADAPTER_FILE.name)
+    digest = hashlib.sha256(script.read_bytes() + b"\0" + adapter_name.encode()).hexdigest()[:16]
+    return adapter_name, f"{script.stem}_{digest}"
+
+
+def _stage(component: str, staging: Path, library_dir: Path) -> tuple[Path, str]:
+    """Copy the script, the adapter, the library and the requirements into ``staging``; (script, adapter name).
+
+    The script and the adapter get the module names of :func:`module_names`; the script's import of the
+    adapter is rewritten to the adapter's name.
+    """
+    helpers = _source_adapter()
     shutil.copytree(library_dir, staging / "auv_cosim",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    requirements = REQUIREMENTS + COMPONENT_REQUIREMENTS.get(component, ())
-    (staging / "requirements.txt").write_text("\n".join(requirements) + "\n")
-    from auv_fmu_adapter import LIBRARY_DIGEST_FILE, library_digest
-
-    (staging / LIBRARY_DIGEST_FILE).write_text(library_digest(staging / "auv_cosim") + "\n")
-    return staging / script.name
+    digest = helpers.library_digest(staging / "auv_cosim")
+    (staging / helpers.LIBRARY_DIGEST_FILE).write_text(digest + "\n")
+    adapter_name, script_name = module_names(component, digest)
+    shutil.copy2(ADAPTER_FILE, staging / f"{adapter_name}.py")
+    source = FMU_SCRIPTS[component].read_text()
+    import_line = f"from {ADAPTER_FILE.stem} import "
+    if source.count(import_line) != 1:
+        raise RuntimeError(f"{FMU_SCRIPTS[component]}: expected one line '{import_line}...'")
+    (staging / f"{script_name}.py").write_text(source.replace(import_line, f"from {adapter_name} import "))
+    (staging / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n")
+    return staging / f"{script_name}.py", adapter_name
 
 
 def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) -> Path:
@@ -179,18 +236,19 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
         staging = Path(tmp) / "src"
         staging.mkdir()
         sys.path.insert(0, str(staging))
+        names = ()
         try:
-            script = _stage(component, staging, Path(library_dir or Path(auv_cosim.__file__).parent))
+            script, adapter_name = _stage(component, staging, Path(library_dir or Path(auv_cosim.__file__).parent))
+            names = (script.stem, adapter_name)
             importlib.invalidate_caches()
             importlib.import_module(script.stem)
-            slave_class = _slave_class(script.stem)
-            from auv_fmu_adapter import LIBRARY_DIGEST_FILE, load_library, start_values_file
-
-            lib = load_library(staging)
-            start_file = staging / start_values_file(component)
+            slave_class = _slave_class(script.stem, adapter_name)
+            adapter = sys.modules[adapter_name]
+            lib = adapter.load_library(staging)
+            start_file = staging / adapter.start_values_file(component)
             start_file.write_text(json.dumps(slave_class.start_values(lib), indent=1, sort_keys=True))
-            project_files = [staging / ADAPTER_FILE.name, staging / "auv_cosim", staging / "requirements.txt",
-                             staging / LIBRARY_DIGEST_FILE, start_file]
+            project_files = [staging / f"{adapter_name}.py", staging / "auv_cosim", staging / "requirements.txt",
+                             staging / adapter.LIBRARY_DIGEST_FILE, start_file]
             tmp_fmu = Path(tmp) / f"{component}.fmu"
             FmuBuilder.build_FMU(
                 script,
@@ -201,11 +259,12 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
             )
             units = variable_units(slave_class, lib)
             _rewrite_member(tmp_fmu, "modelDescription.xml", lambda xml: add_units(xml, units))
-            # pythonfmu cannot return fmi2Error; the shim maps the adapter's fmi_status = 3 to it.  The
-            # adapter's setters only store values (doStep checks them), so the shim skips the flag after a set.
+            # pythonfmu cannot return fmi2Error; the shim maps the adapter's fmi_status = 3 to it, and (strict)
+            # refuses what FMI 2.0 does not allow before any Python runs.  The adapter's setters only store
+            # values (doStep checks them), so the shim skips the flag after a set.
             from orchestrator.system_fmu.status_shim import install_status_shim
 
-            install_status_shim(tmp_fmu, slave_class.__name__, setters_refuse=False)
+            install_status_shim(tmp_fmu, slave_class.__name__, setters_refuse=False, strict=True)
             fd, tmp_dest = tempfile.mkstemp(suffix=".fmu", dir=out_dir)
             os.close(fd)
             shutil.copyfile(tmp_fmu, tmp_dest)
@@ -217,7 +276,7 @@ def build_fmu(component: str, out_dir: Path, library_dir: Path | None = None) ->
             sys.path[:] = path_before
             for name in set(sys.modules) - modules_before:
                 top = name.split(".")[0]
-                if top in (FMU_SCRIPTS[component].stem, "auv_fmu_adapter") or top.startswith("auv_cosim_"):
+                if top in names or top.startswith("auv_cosim_"):
                     del sys.modules[name]
     return dest
 

@@ -148,8 +148,8 @@ def test_an_ssp_archive_is_unzipped_once_per_version(packed_ssp, tmp_path):
     assert (Path(directory) / "SystemStructure.ssd").is_file()
     assert extracted.ssp(str(archive)) == directory  # the second run of a sweep worker: no unzip
     assert extracted.ssp(directory) == directory  # a directory is used as it is
-    with zipfile.ZipFile(archive, "a") as zf:  # rebuilt: new size and mtime
-        zf.writestr("resources/extra.txt", "rebuilt")
+    with zipfile.ZipFile(archive, "a") as zf:  # rebuilt: new size and mtime (an SSV: extracted, a run reads it)
+        zf.writestr("resources/extra.ssv", "rebuilt")
     os.utime(archive, None)
     again = extracted.ssp(str(archive))
-    assert again != directory and (Path(again) / "resources" / "extra.txt").read_text() == "rebuilt"
+    assert again != directory and (Path(again) / "resources" / "extra.ssv").read_text() == "rebuilt"

@@ -32,11 +32,15 @@ CASES = {
 CASES["controller-fw_lqg"] = ({"kind": "fw_lqg"},) + CASES["controller"][1:]
 
 
-def _run(instance, inputs, outputs, first_step, count):
+def _run(instance, inputs, outputs, first_step, count, first_time=None):
+    """``count`` steps with the inputs of steps ``first_step``, ...; from the FMU's time ``first_time``
+    (default ``first_step`` STEP: a doStep must start where the FMU's time is)."""
     rows = []
+    t = first_step * STEP if first_time is None else first_time
     for k in range(first_step, first_step + count):
         instance.set(**inputs(k))
-        instance.fmu.doStep(k * STEP, STEP)
+        instance.fmu.doStep(t, STEP)
+        t += STEP
         rows.append(instance.get(*outputs))
     return rows
 
@@ -73,7 +77,7 @@ def test_hidden_state_is_needed(built_fmus):
         names = [v.name for v in reference.description.modelVariables
                  if v.type == "Real" and v.causality in ("input",)]
         fresh.set(**dict(zip(names, reference.get(*names))))
-        assert _run(fresh, inputs, outputs, 40, 5) != _run(reference, inputs, outputs, 40, 5)
+        assert _run(fresh, inputs, outputs, 40, 5, first_time=0.0) != _run(reference, inputs, outputs, 40, 5)
     finally:
         reference.close()
         fresh.close()

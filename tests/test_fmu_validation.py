@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import re
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -77,7 +78,8 @@ def test_every_variable_has_unit_description_and_schema_parameters(built_fmus, c
         else:
             assert typ(node.get("start")) == default
     outputs = [v for v in variables.values() if v.get("causality") == "output"]
-    assert outputs and all(v.get("initial") == "exact" for v in outputs)
+    # calculated from the parameters (the adapter computes them in Initialization Mode), not exact
+    assert outputs and all(v.get("initial") == "calculated" and v.find("Real").get("start") is None for v in outputs)
 
 
 @pytest.mark.parametrize("component", COMPONENTS)
@@ -92,10 +94,10 @@ def test_archive_has_experiment_documentation_requirements_and_the_same_library(
         assert "documentation/index.html" in names
         assert "Eq" in archive.read("documentation/index.html").decode()
         requirements = archive.read("resources/requirements.txt").decode().split()
-        # casadi: the controller's kind = nmpc only (orchestrator/fmu_build.py COMPONENT_REQUIREMENTS)
-        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"} | ({"casadi"} if component == "controller"
-                                                                               else set())
-        assert f"resources/auv_{component}_fmu.py" in names
+        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"}
+        # the script and the adapter carry a digest of their code in their module names (two builds in one process)
+        assert any(re.fullmatch(rf"resources/auv_{component}_fmu_[0-9a-f]{{16}}\.py", n) for n in names), names
+        assert any(re.fullmatch(r"resources/auv_fmu_adapter_[0-9a-f]{16}\.py", n) for n in names), names
         digest = archive.read("resources/auv_cosim.sha256").decode().strip()
     # One library for all three: the same content digest in every FMU.
     digests = set()

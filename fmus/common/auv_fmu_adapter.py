@@ -21,7 +21,16 @@ a callback: a bad parameter or input is logged with status fmi2Error
 local Integer :data:`STATUS_VARIABLE` is set to 3 and the call is refused.
 The native status shim that ``build_fmus`` puts in front of pythonfmu's
 library (orchestrator/system_fmu/status_shim.c) turns that flag into
-fmi2Error.
+fmi2Error; built strict for these FMUs, it also enforces what FMI 2.0 asks of
+the host before any Python runs (the state machine, value references and
+types, what may be set when, the GUID, co-simulation only, a doStep at the
+FMU's time, the FMU states it handed out, the serialised state's header).
+
+FMU state (:meth:`ComponentSlave._get_fmu_state`): the parameters, inputs,
+outputs and the library object's whole hidden state; serialised to a flat,
+versioned, size- and CRC-checked format of tagged values and float64 arrays
+(:func:`encode_state`, :func:`decode_state`), never pickle: bytes from a host
+are data, not code.
 """
 
 from __future__ import annotations
@@ -33,8 +42,9 @@ import importlib.util
 import json
 import math
 import operator
-import pickle
+import struct
 import sys
+import zlib
 from pathlib import Path
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -49,6 +59,232 @@ STATUS_OK, STATUS_ERROR = 0, 3
 
 #: DefaultExperiment of every FMU (the project's default run).
 DEFAULT_START_TIME, DEFAULT_STOP_TIME, DEFAULT_STEP = 0.0, 100.0, 0.05
+
+#: Interface phases as the serialised state records them (the status shim's codes, status_shim.c).
+PHASE_INSTANTIATED, PHASE_INITIALIZING, PHASE_STEPPING, PHASE_TERMINATED = 1, 2, 3, 4
+
+
+# -- serialised FMU state ----------------------------------------------------------------------------
+# Layout (little endian): a fixed header, then the payload, one tagged value (the state dict).
+#   magic "AUVPYST\0", format version (u32), byte-order mark 0x01020304 (u32), total size in bytes (u64),
+#   the FMU's GUID (48 bytes, NUL padded), CRC-32 of the payload (u32), interface phase (i32), time (f64).
+# The status shim checks the header and the CRC in C before any Python sees the bytes; the decoder
+# checks every length against what is left, so a crafted state can neither run code (no pickle) nor
+# make the decoder read past its end.
+STATE_MAGIC = b"AUVPYST\x00"
+STATE_FORMAT_VERSION = 1
+STATE_BYTE_ORDER = 0x01020304
+STATE_HEADER = struct.Struct("<8sIIQ48sIid")
+#: Nesting and size limits of a decoded state: this project's states nest 4 deep and hold < 2,000 values.
+STATE_MAX_DEPTH, STATE_MAX_ITEMS, STATE_MAX_ARRAY = 16, 100_000, 1 << 20
+_ARRAY_TYPES = {b"d": "<f8", b"q": "<i8", b"Q": "<u8", b"?": "|b1"}
+
+
+class CorruptState(ValueError):
+    """Serialised bytes that are not a state of this FMU (the reason in the message)."""
+
+
+class RefusedState:
+    """What :meth:`ComponentSlave._fmu_state_from_bytes` returns for bytes it cannot read.
+
+    pythonfmu calls that method without an instance (no logger) and turns an exception into fmi2Fatal;
+    so the refusal travels as this object: it serialises to no bytes (the shim, which asks for its size,
+    refuses the deserialisation then) and fmi2SetFMUstate with it is an error naming ``reason``.
+    """
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+
+def _encode_value(value, out: list) -> None:
+    if value is None:
+        out.append(b"N")
+    elif value is True or value is False:
+        out.append(b"T" if value else b"F")
+    elif isinstance(value, int):
+        if -(2**63) <= value < 2**63:
+            out.append(b"i" + struct.pack("<q", value))
+        else:  # numpy's PCG64 state: 128-bit integers
+            raw = value.to_bytes((value.bit_length() + 8) // 8, "little", signed=True)
+            out.append(b"I" + struct.pack("<H", len(raw)) + raw)
+    elif isinstance(value, float):
+        out.append(b"d" + struct.pack("<d", value))
+    elif isinstance(value, str):
+        raw = value.encode("utf-8")
+        out.append(b"s" + struct.pack("<I", len(raw)) + raw)
+    elif isinstance(value, (tuple, list)):
+        out.append((b"t" if isinstance(value, tuple) else b"l") + struct.pack("<I", len(value)))
+        for item in value:
+            _encode_value(item, out)
+    elif isinstance(value, dict):
+        out.append(b"m" + struct.pack("<I", len(value)))
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise TypeError(f"state dict key {key!r} is not a string")
+            _encode_value(key, out)
+            _encode_value(item, out)
+    elif getattr(value, "ndim", None) == 0 and hasattr(value, "item"):  # a numpy scalar
+        _encode_value(value.item(), out)
+    elif hasattr(value, "dtype") and hasattr(value, "shape"):  # a numpy array (numpy is not imported here)
+        code = next((c for c, t in _ARRAY_TYPES.items() if value.dtype.str.lstrip("<=|") == t.lstrip("<|")), None)
+        if code is None or value.ndim > 4:
+            raise TypeError(f"state array of dtype {value.dtype} and {value.ndim} dimensions is not serialisable")
+        out.append(b"a" + code + struct.pack("<B", value.ndim) + struct.pack(f"<{value.ndim}I", *value.shape))
+        out.append(value.astype(_ARRAY_TYPES[code], copy=False).tobytes(order="C"))
+    else:
+        raise TypeError(f"state value of type {type(value).__name__} is not serialisable")
+
+
+def encode_state(state, guid: str, phase: int, time: float) -> bytes:
+    """The bytes of an FMU state (see the layout above): header, then the tagged payload."""
+    parts: list = []
+    _encode_value(state, parts)
+    payload = b"".join(parts)
+    header = STATE_HEADER.pack(STATE_MAGIC, STATE_FORMAT_VERSION, STATE_BYTE_ORDER, STATE_HEADER.size + len(payload),
+                               guid.encode("ascii", "replace")[:47], zlib.crc32(payload), int(phase), float(time))
+    return header + payload
+
+
+class _Reader:
+    """Cursor over a payload: every read checks the bytes left, every container the nesting and item count."""
+
+    def __init__(self, data: bytes):
+        self.data, self.pos, self.items = data, 0, 0
+
+    def take(self, n: int) -> bytes:
+        if n < 0 or self.pos + n > len(self.data):
+            raise CorruptState(f"truncated payload at byte {self.pos} (needs {n} more)")
+        chunk = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return chunk
+
+    def unpack(self, fmt: str):
+        size = struct.calcsize(fmt)
+        return struct.unpack(fmt, self.take(size))
+
+    def value(self, depth: int = 0):
+        if depth > STATE_MAX_DEPTH:
+            raise CorruptState(f"nested deeper than {STATE_MAX_DEPTH}")
+        self.items += 1
+        if self.items > STATE_MAX_ITEMS:
+            raise CorruptState(f"more than {STATE_MAX_ITEMS} values")
+        tag = self.take(1)
+        if tag == b"N":
+            return None
+        if tag in (b"T", b"F"):
+            return tag == b"T"
+        if tag == b"i":
+            return self.unpack("<q")[0]
+        if tag == b"I":
+            (n,) = self.unpack("<H")
+            return int.from_bytes(self.take(n), "little", signed=True)
+        if tag == b"d":
+            return self.unpack("<d")[0]
+        if tag == b"s":
+            (n,) = self.unpack("<I")
+            try:
+                return self.take(n).decode("utf-8")
+            except UnicodeDecodeError:
+                raise CorruptState("a string that is not UTF-8") from None
+        if tag in (b"t", b"l"):
+            (n,) = self.unpack("<I")
+            if n > len(self.data) - self.pos:  # every item takes at least one byte
+                raise CorruptState(f"a sequence of {n} items in {len(self.data) - self.pos} bytes")
+            items = [self.value(depth + 1) for _ in range(n)]
+            return tuple(items) if tag == b"t" else items
+        if tag == b"m":
+            (n,) = self.unpack("<I")
+            if 2 * n > len(self.data) - self.pos:
+                raise CorruptState(f"a mapping of {n} items in {len(self.data) - self.pos} bytes")
+            out = {}
+            for _ in range(n):
+                key = self.value(depth + 1)
+                if not isinstance(key, str):
+                    raise CorruptState("a mapping key that is not a string")
+                out[key] = self.value(depth + 1)
+            return out
+        if tag == b"a":
+            import numpy as np
+
+            code = self.take(1)
+            if code not in _ARRAY_TYPES:
+                raise CorruptState(f"an array of unknown type {code!r}")
+            (ndim,) = self.unpack("<B")
+            if ndim > 4:
+                raise CorruptState(f"an array of {ndim} dimensions")
+            shape = self.unpack(f"<{ndim}I")
+            count = math.prod(shape)
+            if count > STATE_MAX_ARRAY:
+                raise CorruptState(f"an array of {count} values")
+            dtype = np.dtype(_ARRAY_TYPES[code])
+            return np.frombuffer(self.take(count * dtype.itemsize), dtype=dtype).reshape(shape).astype(
+                dtype.newbyteorder("="))
+        raise CorruptState(f"unknown tag {tag!r} at byte {self.pos - 1}")
+
+
+def decode_state(data: bytes) -> dict:
+    """The state dict of :func:`encode_state`'s bytes, with ``"guid"``, ``"phase"`` and ``"time"`` added.
+
+    Raises :class:`CorruptState` naming what is wrong: the size, magic, version, byte order, CRC, a
+    length that runs past the end, bytes left over, or a payload that is not a mapping.
+    """
+    data = bytes(data)
+    if len(data) < STATE_HEADER.size:
+        raise CorruptState(f"{len(data)} bytes, shorter than the {STATE_HEADER.size}-byte header")
+    magic, version, order, size, guid, crc, phase, time = STATE_HEADER.unpack_from(data)
+    if magic != STATE_MAGIC or order != STATE_BYTE_ORDER:
+        raise CorruptState("not a serialised state of this FMU (bad magic or byte order)")
+    if version != STATE_FORMAT_VERSION:
+        raise CorruptState(f"state format version {version}, this FMU reads version {STATE_FORMAT_VERSION}")
+    if size != len(data):
+        raise CorruptState(f"{len(data)} bytes given, the state's header says {size}")
+    payload = data[STATE_HEADER.size:]
+    if zlib.crc32(payload) != crc:
+        raise CorruptState("the payload fails its CRC-32 check")
+    reader = _Reader(payload)
+    state = reader.value()
+    if reader.pos != len(payload):
+        raise CorruptState(f"{len(payload) - reader.pos} bytes left over after the state")
+    if not isinstance(state, dict):
+        raise CorruptState("the payload is not a mapping")
+    state["guid"] = guid.rstrip(b"\0").decode("ascii", "replace")
+    state["phase"], state["time"] = phase, time
+    return state
+
+
+def same_structure(template, value, where: str = "state") -> None:
+    """Raise :class:`CorruptState` unless ``value`` has the structure of ``template`` (a state of this build).
+
+    Containers: the same type and length, dict keys in the same order; arrays: the same dtype and
+    shape; scalars: the same type (an int is not a float).  Where ``template`` holds None (a covariance
+    not computed yet, say) ``value`` may hold None or a float64 array, whose shape the library's
+    ``set_state`` checks.
+    """
+    if template is None:
+        if value is None or (getattr(value, "dtype", None) is not None and value.dtype.kind == "f"):
+            return
+        raise CorruptState(f"{where}: {type(value).__name__} where None or an array belongs")
+    if isinstance(template, (tuple, list)):
+        if type(value) is not type(template) or len(value) != len(template):
+            raise CorruptState(f"{where}: expected a {type(template).__name__} of {len(template)} items")
+        for i, (a, b) in enumerate(zip(template, value)):
+            same_structure(a, b, f"{where}[{i}]")
+        return
+    if isinstance(template, dict):
+        if not isinstance(value, dict) or list(value) != list(template):
+            raise CorruptState(f"{where}: expected the keys {', '.join(map(str, template))}")
+        for key in template:
+            same_structure(template[key], value[key], f"{where}[{key!r}]")
+        return
+    if getattr(template, "ndim", None) == 0 and hasattr(template, "item"):  # a numpy scalar travels as a Python one
+        template = template.item()
+    elif hasattr(template, "dtype") and hasattr(template, "shape"):
+        if getattr(value, "dtype", None) != template.dtype or value.shape != template.shape:
+            raise CorruptState(f"{where}: expected a {template.dtype} array of shape {template.shape}")
+        return
+    expected = bool if isinstance(template, bool) else int if isinstance(template, int) else type(template)
+    if type(value) is not expected:
+        raise CorruptState(f"{where}: expected a {expected.__name__}, got a {type(value).__name__}")
 
 
 #: Resource file holding the SHA-256 of the bundled auv_cosim sources.
@@ -265,6 +501,13 @@ class ComponentSlave(Fmi2Slave):
         self.model = None
         self.failure: str | None = None
         self.fmi_status = STATUS_OK
+        self.phase = PHASE_INSTANTIATED
+        self.time = 0.0  #: s, the communication point the next doStep starts from
+        #: GUID of the FMU this instance runs in ("" outside one); not ``self.guid``, pythonfmu's, which
+        #: its builder writes into the model description
+        self.fmu_guid = self._read_guid()
+        #: Initialization Mode: (parameters, model or None, outputs or failure) of the last calculation
+        self._initial = None
         self._input_names = tuple(name for name, *_ in self.inputs)
         self._pick_inputs = tuple_getter(self._input_names)
         self.register_variable(
@@ -305,12 +548,14 @@ class ComponentSlave(Fmi2Slave):
                 nested=False,
             )
         for index, (name, _unit, description, _start) in enumerate(self.outputs):
+            # calculated, not exact: in Initialization Mode they follow the parameters set (a changed u0
+            # moves the trim nu), see _calculate_initial_outputs
             self.register_variable(
                 Real(
                     name,
                     causality=Fmi2Causality.output,
                     variability=Fmi2Variability.continuous,
-                    initial=Fmi2Initial.exact,
+                    initial=Fmi2Initial.calculated,
                     description=description,
                     getter=self._output_getter(index),
                     setter=None,
@@ -366,6 +611,8 @@ class ComponentSlave(Fmi2Slave):
     _last_written = ((), None)
 
     def get_real(self, vrs):
+        if self.phase == PHASE_INITIALIZING:
+            self._calculate_initial_outputs()
         last, read = self._last_read
         if vrs != last:
             read = self._accessor(vrs, "_real_readers", self._real_reader)
@@ -431,23 +678,67 @@ class ComponentSlave(Fmi2Slave):
         self.fmi_status = STATUS_ERROR
         self.log(message, Fmi2Status.error)
 
+    def _read_guid(self) -> str:
+        """The GUID of the FMU this instance runs in (its model description beside ``resources/``), or ""."""
+        import re
+
+        try:
+            head = (Path(self.resources) / ".." / "modelDescription.xml").read_bytes()[:4096]
+        except (OSError, TypeError):
+            return ""
+        match = re.search(rb'\sguid="([^"]{1,47})"', head)
+        return match.group(1).decode("ascii", "replace") if match else ""
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self):
+        self.phase = PHASE_INITIALIZING
+
+    def _build_checked(self, parameters: dict):
+        """``(model, None)`` built from ``parameters``, or ``(None, message)`` for a refused parameter."""
+        try:
+            return self.build(self.lib, parameters), None
+        except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
+            return None, (f"{self.instance_name}: cannot build the {self.component}: {exc} "
+                          "(the Python that runs this FMU needs numpy and scipy)")
+        except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
+            return None, f"{self.instance_name}: invalid parameter: {exc}"
+
+    def _calculate_initial_outputs(self) -> None:
+        """Outputs of the component built from the parameters set so far (their ``initial="calculated"``).
+
+        Read in Initialization Mode: the component is built once per set of parameters (and reused by
+        exitInitializationMode); a refused parameter is an error of the getter (the shim reads the flag
+        after getters in Initialization Mode) and leaves the outputs at their start values.
+        """
+        if self._initial is not None and self._initial[0] == self.parameters:
+            return
+        model, failure = self._build_checked(self.parameters)
+        self._initial = (dict(self.parameters), model, failure)
+        if model is not None:
+            self.output_values = self.outputs_of(model)
+        else:
+            self._error(failure)
+
     def exit_initialization_mode(self):
         # Not in __init__: pythonfmu's builder instantiates the class too and removes the path itself.
         forget_resources_path(self.resources)
         self.fmi_status = STATUS_OK
-        try:
-            self.model = self.build(self.lib, self.parameters)
-            self.output_values = self.outputs_of(self.model)
-            self.failure = None
-        except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
-            self.model = None
-            self.failure = (f"{self.instance_name}: cannot build the {self.component}: {exc} "
-                            "(the Python that runs this FMU needs the packages of its resources/requirements.txt)")
+        if self._initial is not None and self._initial[0] == self.parameters:
+            model, self.failure = self._initial[1], self._initial[2]
+        else:
+            model, self.failure = self._build_checked(self.parameters)
+        self._initial = None
+        self.model = model
+        self.phase = PHASE_STEPPING
+        if model is not None:
+            self.output_values = self.outputs_of(model)
+        else:
             self._error(self.failure)
-        except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
-            self.model = None
-            self.failure = f"{self.instance_name}: invalid parameter: {exc}"
-            self._error(self.failure)
+
+    def terminate(self):
+        self.phase = PHASE_TERMINATED
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         self.fmi_status = STATUS_OK
@@ -469,39 +760,102 @@ class ComponentSlave(Fmi2Slave):
         except Exception as exc:  # a library refusal is a refused step, not a dead instance
             self._error(f"{self.instance_name}: step at t={current_time!r} s refused: {exc}")
             return False
+        self.time = current_time + step_size
         return True
 
     # -- whole hidden state ------------------------------------------------------------
+    #: keys of a state, in order (a deserialised state must have exactly these, and guid, phase, time)
+    STATE_KEYS = ("component", "parameters", "values", "output_values", "failure", "fmi_status", "model")
+
     def _get_fmu_state(self):
         # pythonfmu's default saves only the registered variables; the
         # component's hidden state (filter covariance, integrators, RNG) is
         # what makes a restore exact.
         return {
+            "component": self.component,
             "parameters": dict(self.parameters),
             "values": dict(self.values),
-            "output_values": self.output_values,
+            "output_values": tuple(self.output_values),
             "failure": self.failure,
             "fmi_status": self.fmi_status,
             "model": None if self.model is None else copy.deepcopy(self.model.get_state()),
+            "guid": self.fmu_guid,
+            "phase": self.phase,
+            "time": self.time,
         }
 
     def _set_fmu_state(self, state):
+        """Restore a state: one of this instance's (``_get_fmu_state``) or a deserialised one, checked first.
+
+        A state that is refused (its bytes were not a state of this FMU, or its contents do not fit this
+        build's parameters, inputs, outputs and hidden-state structure) is an error naming the reason; the
+        instance is left as it was.  A state of other parameters rebuilds the component from them.
+        """
+        self.fmi_status = STATUS_OK
+        try:
+            model = self._checked_state_model(state)
+        except CorruptState as exc:
+            self._error(f"{self.instance_name}: fmi2SetFMUstate: corrupt state: {exc}")
+            return
         self.parameters = dict(state["parameters"])
         self.values = dict(state["values"])
-        self.output_values = state["output_values"]
+        self.output_values = tuple(state["output_values"])
         self.failure = state["failure"]
         self.fmi_status = state["fmi_status"]
+        self.phase, self.time = state["phase"], state["time"]
+        self._initial = None
+        self.model = model
+
+    def _checked_state_model(self, state):
+        """The library object with the state's hidden state set (this instance's, or one built from the
+        state's parameters); :class:`CorruptState` when the state does not fit this FMU, nothing changed."""
+        if isinstance(state, RefusedState):
+            raise CorruptState(state.reason)
+        if not isinstance(state, dict) or set(state) != set(self.STATE_KEYS) | {"guid", "phase", "time"}:
+            raise CorruptState("not a state of this FMU (its fields differ)")
+        if state["component"] != self.component:
+            raise CorruptState(f"a state of {state['component']!r}, not of {self.component!r}")
+        if state["guid"] != self.fmu_guid:
+            raise CorruptState(f"a state of the FMU with GUID {state['guid'] or 'none'}, not of this one "
+                               f"({self.fmu_guid or 'none'})")
+        same_structure(self.lib.parameters.defaults(self.component), state["parameters"], "parameters")
+        same_structure(dict.fromkeys(self._input_names, 0.0), state["values"], "inputs")
+        same_structure(tuple(0.0 for _ in self.outputs), state["output_values"], "outputs")
+        if not (state["failure"] is None or isinstance(state["failure"], str)) or state["fmi_status"] not in (
+                STATUS_OK, STATUS_ERROR):
+            raise CorruptState("its status fields are not a status")
+        if state["phase"] not in (PHASE_INSTANTIATED, PHASE_INITIALIZING, PHASE_STEPPING, PHASE_TERMINATED) or not (
+                isinstance(state["time"], float) and math.isfinite(state["time"])):
+            raise CorruptState(f"phase {state['phase']!r} or time {state['time']!r} is not valid")
         if state["model"] is None:
-            self.model = None
-        else:
-            if self.model is None:
-                self.model = self.build(self.lib, self.parameters)
-            self.model.set_state(copy.deepcopy(state["model"]))
+            return None
+        model = self.model
+        if model is None or state["parameters"] != self.parameters:
+            model, failure = self._build_checked(state["parameters"])
+            if model is None:
+                raise CorruptState(f"its parameters do not build the {self.component}: {failure}")
+        before = model.get_state()
+        same_structure(before, state["model"], "hidden state")
+        try:
+            model.set_state(copy.deepcopy(state["model"]))  # and the library's own checks (shapes, RNG state)
+        except (ValueError, TypeError, KeyError, IndexError) as exc:
+            model.set_state(before)
+            raise CorruptState(f"hidden state refused by the {self.component}: {exc}") from None
+        return model
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        if isinstance(state, RefusedState):
+            return b""  # the shim refuses a state of no bytes: the deserialisation it came from fails
+        core = {key: state[key] for key in ComponentSlave.STATE_KEYS}
+        return encode_state(core, state["guid"], state["phase"], state["time"])
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
-        return pickle.loads(state)
+        # Never raises (pythonfmu would return fmi2Fatal): bytes that are not a state become a RefusedState.
+        try:
+            return decode_state(state)
+        except CorruptState as exc:
+            return RefusedState(str(exc))
+        except Exception as exc:  # noqa: BLE001 - whatever the bytes, the host gets an error, not a dead FMU
+            return RefusedState(f"unreadable state ({type(exc).__name__}: {exc})")

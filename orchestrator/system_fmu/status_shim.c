@@ -13,6 +13,19 @@
  * setters not at all when compiled with -DSETTERS_NEVER_REFUSE).  pythonfmu also drops every log message while debug logging is
  * off, so the shim keeps it on (the slave logs errors only, which FMI wants
  * reported anyway).  Everything else passes through unchanged.
+ *
+ * Compiled with -DSTRICT_SHIM and the generated header of one FMU's variables (shim_variables.h, from
+ * its model description: the GUID and, per value reference, name, type, causality and variability),
+ * the shim is also the FMI 2.0 front of that FMU, as the project's native FMUs are
+ * (fmus/common/native/fmi2Functions.c): it refuses with fmi2Error and a logged message, before any
+ * Python runs, whatever the standard does not allow: a wrong GUID or Model Exchange at instantiation
+ * (NULL), calls out of the state machine's order (doStep before initialisation or after terminate,
+ * exitInitializationMode without enter), a doStep whose communication point is not the FMU's time or
+ * whose step is not finite and > 0, unknown value references, the wrong type's getter or setter,
+ * setting an output or local, a fixed parameter after initialisation, FMU states it did not hand out,
+ * and serialised states whose header or CRC is wrong.  After fmi2Error the instance is in the Error
+ * state (getters, FMU state, reset, free); after fmi2Fatal only fmi2FreeInstance is taken, and it does
+ * not touch pythonfmu's already released objects.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -109,6 +122,7 @@ static void release_pythonfmu_state(void)
     if (finalize) finalize();
 }
 
+#ifndef STRICT_SHIM
 EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                                      const void* functions, fmi2Boolean visible, fmi2Boolean logging)
 {
@@ -205,3 +219,8 @@ EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, 
 { FORWARD(fmi2Status, fmi2GetBooleanStatus); return p ? p(c, k, v) : 4; }
 EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String* v)
 { FORWARD(fmi2Status, fmi2GetStringStatus); return p ? p(c, k, v) : 4; }
+#endif /* !STRICT_SHIM */
+
+#ifdef STRICT_SHIM
+#include "strict_shim.h"
+#endif
