@@ -43,6 +43,9 @@ FMU_SCRIPTS = {
 
 #: What the bundled code imports at run time (a host must provide these).
 REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
+#: What one FMU needs beyond :data:`REQUIREMENTS`: the controller's kind = nmpc solves with CasADi (imported
+#: only for that kind).
+COMPONENT_REQUIREMENTS = {"controller": ("casadi>=3.6",)}
 
 #: Model options given to pythonfmu (the adapter saves the whole hidden state, see auv_fmu_adapter).
 MODEL_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
@@ -216,7 +219,8 @@ def _stage(component: str, staging: Path, library_dir: Path) -> tuple[Path, str]
     if source.count(import_line) != 1:
         raise RuntimeError(f"{FMU_SCRIPTS[component]}: expected one line '{import_line}...'")
     (staging / f"{script_name}.py").write_text(source.replace(import_line, f"from {adapter_name} import "))
-    (staging / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n")
+    requirements = REQUIREMENTS + COMPONENT_REQUIREMENTS.get(component, ())
+    (staging / "requirements.txt").write_text("\n".join(requirements) + "\n")
     return staging / f"{script_name}.py", adapter_name
 
 

@@ -94,7 +94,9 @@ def test_archive_has_experiment_documentation_requirements_and_the_same_library(
         assert "documentation/index.html" in names
         assert "Eq" in archive.read("documentation/index.html").decode()
         requirements = archive.read("resources/requirements.txt").decode().split()
-        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"}
+        # casadi: the controller's kind = nmpc only (orchestrator/fmu_build.py COMPONENT_REQUIREMENTS)
+        assert {r.split(">=")[0] for r in requirements} == {"numpy", "scipy"} | ({"casadi"} if component == "controller"
+                                                                               else set())
         # the script and the adapter carry a digest of their code in their module names (two builds in one process)
         assert any(re.fullmatch(rf"resources/auv_{component}_fmu_[0-9a-f]{{16}}\.py", n) for n in names), names
         assert any(re.fullmatch(r"resources/auv_fmu_adapter_[0-9a-f]{16}\.py", n) for n in names), names

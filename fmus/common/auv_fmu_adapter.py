@@ -701,7 +701,7 @@ class ComponentSlave(Fmi2Slave):
             return self.build(self.lib, parameters), None
         except ImportError as exc:  # the host's Python lacks a requirement (resources/requirements.txt)
             return None, (f"{self.instance_name}: cannot build the {self.component}: {exc} "
-                          "(the Python that runs this FMU needs numpy and scipy)")
+                          "(the Python that runs this FMU needs the packages of its resources/requirements.txt)")
         except Exception as exc:  # a bad parameter must never escape as fmi2Fatal
             return None, f"{self.instance_name}: invalid parameter: {exc}"
 
