@@ -61,7 +61,9 @@ METRIC_HEADINGS = {"max_abs_altitude_error": "d max|e| (m)", "convergence_time":
 #: Columns a run's metrics need (auv_cosim.metrics.run_metrics; clearance from the true altitude).
 _METRIC_COLUMNS = ("altitude", "altitude_error", "beta")
 
-PASS, FAIL, ERROR = "pass", "FAIL", "ERROR"
+PASS, FAIL, ERROR, SKIPPED = "pass", "FAIL", "ERROR", "skipped"
+#: Why a scenario without a stored reference is skipped (and what writes one).
+NO_REFERENCE = "no stored reference (auv-cosim regress --update writes it)"
 
 
 class RegressError(ValueError):
@@ -395,7 +397,7 @@ class ScenarioResult:
     """One scenario's verdict and why."""
 
     scenario: str
-    verdict: str  #: :data:`PASS`, :data:`FAIL` or :data:`ERROR` (the run did not produce results)
+    verdict: str  #: :data:`PASS`, :data:`FAIL`, :data:`ERROR` (the run gave no results), :data:`SKIPPED` (no reference)
     problems: list  #: one line per failed check (empty when it passes)
     deviations: list  #: :class:`orchestrator.report.SignalDeviation` per reference signal
     metrics: dict  #: {metric: MetricDelta}
@@ -407,7 +409,8 @@ class ScenarioResult:
 
     @property
     def passed(self) -> bool:
-        return self.verdict == PASS
+        """Not a failure: passed, or skipped for want of a reference."""
+        return self.verdict in (PASS, SKIPPED)
 
     @property
     def worst(self) -> SignalDeviation | None:
@@ -423,12 +426,11 @@ def compare(name: str, outcome: Outcome, stored, tolerances: Tolerances, desired
     """
     from auv_cosim.metrics import run_metrics
 
+    if stored is None:  # nothing to compare with (the run, if any, is for update_references)
+        return ScenarioResult(name, SKIPPED, [NO_REFERENCE], [], {}, None, None, outcome)
     if outcome.results is None:
         return ScenarioResult(name, ERROR, [f"run failed: {outcome.error}"], [], {}, None, None, outcome)
     collision_run = outcome.stopped is not None
-    if stored is None:
-        return ScenarioResult(name, FAIL, ["no stored reference (auv-cosim regress --update writes it)"], [], {},
-                              None, collision_run, outcome)
     opts, reference = stored
     reltol = {c: tolerances.signal_reltol(c, opts["RelTol"]) for c in reference if c != "time"}
     deviations, grid = reference_deviations(outcome.results, reference, reltol)
@@ -488,10 +490,15 @@ class Regression:
     def failed(self) -> list:
         return [r for r in self.results if not r.passed]
 
+    @property
+    def skipped(self) -> list:
+        return [r for r in self.results if r.verdict == SKIPPED]
+
 
 def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, tolerances: Tolerances | None = None,
                    reference_directory: str | None = None, workers: int | None = None, scheduler: str | None = None,
-                   serial: bool = False, progress: bool = False, scenario_directory: str | None = None) -> Regression:
+                   serial: bool = False, progress: bool = False, scenario_directory: str | None = None,
+                   unreferenced: bool = False) -> Regression:
     """Run the selected scenarios with ``replace``'s FMUs in the loop and compare each with its reference.
 
     Parameters
@@ -510,6 +517,9 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
         Where the runs go (:func:`run_tasks`) and a progress bar on stderr.
     scenario_directory : str, optional
         Directory of the scenario SSVs (default ``ssp/scenarios``).
+    unreferenced : bool
+        Also run the scenarios that have no stored reference (for
+        :func:`update_references` to write one); they are skipped otherwise.
 
     Raises
     ------
@@ -533,11 +543,12 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
     except ValueError as exc:  # RegressError, or a scenario file the library refuses
         raise UserError(str(exc)) from None
     descriptions, bound = check_components(ssp_path, given)  # the paths as given: simulate's messages
-    check_parameters(given, descriptions, scenarios, bound)
+    to_run = {n: v for n, v in scenarios.items() if stored[n] is not None or unreferenced}
+    check_parameters(given, descriptions, to_run, bound)
     replaced_parameters = {c: declared_parameters(d) for c, d in descriptions.items()}
 
     tasks = {}
-    for name, (_description, scenario_values) in scenarios.items():
+    for name, (_description, scenario_values) in to_run.items():
         values = run_values(scenario_values, replaced_parameters)
         opts = stored[name][0] if stored[name] else {"StopTime": DEFAULT_STOP_TIME, "StepSize": DEFAULT_STEP}
         tasks[name] = ScenarioTask(name, values, float(opts["StopTime"]), float(opts["StepSize"]), ssp_path, replace)
@@ -546,13 +557,14 @@ def run_regression(ssp_path: str, replace: dict | None = None, patterns=None, to
     results = []
     for name, (_description, scenario_values) in scenarios.items():
         y_d = coerce("plant", scenario_values.get("plant", {}))["y_d"]
-        results.append(compare(name, outcomes[name], stored[name], tolerances, y_d))
+        outcome = outcomes.get(name) or Outcome(name, None, None, 0.0)  # skipped, not run
+        results.append(compare(name, outcome, stored[name], tolerances, y_d))
     if serial:
         where = "serial, in this process"
     elif scheduler:
         where = f"Dask scheduler {scheduler}"
     else:
-        where = f"embedded Dask cluster ({min(workers or os.cpu_count() or 1, len(tasks))} workers)"
+        where = f"embedded Dask cluster ({min(workers or os.cpu_count() or 1, max(1, len(tasks)))} workers)"
     return Regression(results, ssp_path, replace, reference_directory, tolerances,
                       time.perf_counter() - started, where, tasks)
 
@@ -572,9 +584,9 @@ def update_references(regression: Regression, directory: str | None = None) -> d
     for result in regression.results:
         outcome = result.outcome
         if outcome.results is None:
-            status[result.scenario] = f"not written: {outcome.error}"
+            status[result.scenario] = f"not written: {outcome.error or 'not run'}"
             continue
-        if result.passed:
+        if result.verdict == PASS:
             status[result.scenario] = "kept"
             continue
         task = regression.tasks[result.scenario]
@@ -652,10 +664,13 @@ def _replaced_text(regression: Regression) -> str:
 
 
 def summary_line(regression: Regression) -> str:
-    n, failed = len(regression.results), regression.failed
+    failed, skipped = regression.failed, regression.skipped
+    n = len(regression.results) - len(skipped)
     errors = sum(r.verdict == ERROR for r in failed)
     return (f"{n - len(failed)}/{n} scenarios pass, {len(failed) - errors} fail"
             + (f", {errors} did not run" if errors else "")
+            + (f", {len(skipped)} skipped ({NO_REFERENCE.split(' (')[0]}: {', '.join(r.scenario for r in skipped)})"
+               if skipped else "")
             + f" ({_replaced_text(regression)}; {regression.where}; {regression.seconds:.1f} s)")
 
 
@@ -664,7 +679,7 @@ def junit_xml(regression: Regression) -> bytes:
     failures = sum(r.verdict == FAIL for r in regression.results)
     errors = sum(r.verdict == ERROR for r in regression.results)
     counts = {"tests": str(len(regression.results)), "failures": str(failures), "errors": str(errors),
-              "skipped": "0", "time": f"{regression.seconds:.3f}"}
+              "skipped": str(len(regression.skipped)), "time": f"{regression.seconds:.3f}"}
     suites = ET.Element("testsuites", name="auv-cosim regress", **counts)
     suite = ET.SubElement(suites, "testsuite", name="auv-cosim regress", **counts,
                           timestamp=_dt.datetime.now().replace(microsecond=0).isoformat(),
@@ -677,6 +692,9 @@ def junit_xml(regression: Regression) -> bytes:
     for r in regression.results:
         case = ET.SubElement(suite, "testcase", classname="auv-cosim.regress", name=r.scenario,
                              time=f"{r.outcome.seconds:.3f}")
+        if r.verdict == SKIPPED:
+            ET.SubElement(case, "skipped", message=r.problems[0])
+            continue
         if r.verdict != PASS:
             tag, kind = ("error", "RunError") if r.verdict == ERROR else ("failure", "ReferenceMismatch")
             element = ET.SubElement(case, tag, message=r.problems[0], type=kind)

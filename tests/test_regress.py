@@ -30,6 +30,8 @@ from orchestrator.report import REFERENCE_COLUMNS, Outcome, downsample, read_ref
 from orchestrator.resources import reference_dir
 
 SCENARIOS = load_scenarios()
+#: The scenarios with a stored reference (one being added may not have one yet: regress skips it).
+REFERENCED = {n for n in SCENARIOS if (reference_dir() / f"{n}_ref.csv").exists()}
 DETUNED_BETA_MAX = 0.25  #: rad, the detuned controller's saturation
 #: fig07: saturates (max|beta| 0.36 rad); fig08: never reaches 0.25 rad; fig24: the scenario sets beta_max = 10 deg
 #: itself, which wins over the FMU's start value; fig32: the reference hits the floor at 32 s, the saturated loop
@@ -111,15 +113,18 @@ def test_unchanged_fmus_pass_every_scenario_on_the_embedded_cluster(system_ssp, 
     out = capsys.readouterr().out
     assert rc == 0, out
     rows = _table_rows(out)
-    assert set(rows) == set(SCENARIOS) and len(rows) >= 34
+    assert set(rows) == set(SCENARIOS) and len(REFERENCED) >= 34
+    assert {n for n, cells in rows.items() if cells[1] == "skipped"} == set(SCENARIOS) - REFERENCED
+    rows = {n: cells for n, cells in rows.items() if n in REFERENCED}
     for name, cells in rows.items():
         assert cells[1] == "pass", cells
         difference, tolerance = float(cells[4]), float(cells[5])
         assert difference < 0.1 * tolerance, cells  # measured: at most 4.3e-8 against 1.6e-6 (fault_*, theta_hat)
     assert f"{len(rows)}/{len(rows)} scenarios pass" in out and "embedded Dask cluster (2 workers)" in out
     suite = ET.parse(junit).getroot().find("testsuite")
-    assert suite.get("tests") == str(len(rows)) and suite.get("failures") == "0" and suite.get("errors") == "0"
-    assert {case.get("name") for case in suite.iter("testcase")} == set(rows)
+    assert suite.get("tests") == str(len(SCENARIOS)) and suite.get("failures") == "0" and suite.get("errors") == "0"
+    assert suite.get("skipped") == str(len(SCENARIOS) - len(REFERENCED))
+    assert {case.get("name") for case in suite.iter("testcase") if case.find("skipped") is None} == set(rows)
     # floor contact where the reference has it (Fig. 32 and the FW-LQG scenarios), nowhere else
     assert {n for n, cells in rows.items() if cells[9] == "yes"} == {"fig32", "fw_line", "fw_parabola", "fw_sinusoid"}
 
@@ -134,7 +139,8 @@ def test_native_controller_passes_the_whole_matrix_on_a_given_scheduler(system_s
     out = capsys.readouterr().out
     assert rc == 0, out
     rows = _table_rows(out)
-    assert set(rows) == set(SCENARIOS) and all(cells[1] == "pass" for cells in rows.values())
+    assert set(rows) == set(SCENARIOS)
+    assert all(cells[1] == ("pass" if name in REFERENCED else "skipped") for name, cells in rows.items())
     assert f"Dask scheduler {cluster.scheduler_address}" in out
     assert not any(line.startswith("note:") for line in out.splitlines())  # it has every parameter
 
@@ -314,6 +320,14 @@ def test_update_rewrites_what_moved_and_says_so(system_ssp, detuned_controller, 
         for suffix in ("csv", "opt"):
             shutil.copy(reference_dir() / f"{name}_ref.{suffix}", references)
     kept_before = (references / "fig08_ref.csv").read_bytes()
+    # without a reference a scenario is skipped, not run
+    junit = tmp_path / "skipped.xml"
+    assert main(["regress", str(system_ssp), "--scenarios", "fig12", "--references", str(references), "--serial",
+                 "--junit", str(junit)]) == 0
+    out = capsys.readouterr().out
+    assert _table_rows(out)["fig12"][1:3] == ["skipped", "-"] and "0/0 scenarios pass, 0 fail, 1 skipped" in out
+    case = ET.parse(junit).getroot().find("testsuite/testcase")
+    assert case.get("name") == "fig12" and case.find("skipped").get("message").startswith("no stored reference")
     argv = ["regress", str(system_ssp), "--replace", f"controller={detuned_controller}", "--scenarios", "fig07",
             "fig08", "fig12", "--references", str(references), "--serial"]
     rc = main(argv + ["--update"])

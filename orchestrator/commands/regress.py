@@ -29,6 +29,7 @@ reference does.  --tolerance NAME=VALUE: reltol (every signal), a signal name
 (its RelTol) or max_abs_altitude_error / min_altitude (m) / convergence_time (s),
 absolute; inf switches a check off.  A replaced component gets its own start
 values, then the scenario's (it must have every parameter the scenarios set).
+A scenario without a stored reference is skipped (--update writes one).
 Exit 0: all pass; 1: a scenario fails or did not run; 2: bad input."""
 
 
@@ -93,7 +94,7 @@ def run(args) -> int:
         _writable(f"--{option}", getattr(args, option))
     result = regress.run_regression(args.ssp, replacement_map(args.replace), args.scenarios, tolerances,
                                     args.references, args.workers, args.scheduler, args.serial,
-                                    progress=not args.no_progress and sys.stderr.isatty())
+                                    progress=not args.no_progress and sys.stderr.isatty(), unreferenced=args.update)
     status = regress.update_references(result, args.references) if args.update else None
     print(regress.format_table(result.results, status))
     print()
