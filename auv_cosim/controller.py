@@ -8,6 +8,13 @@ run both step.  Two modes:
   (same code as ``estimator.fmu``) driven by the measured altitude deviation
   and the applied beta, so the one unit closes the loop on its own.
 
+``propeller_moment_model = 1`` (docs/modelling.md): the internal estimator's
+model includes the propeller's pitch moment at the trim, and the LQ law holds
+the trim (x_0, beta_0) of :func:`~auv_cosim.linearisation.propeller_moment_trim`,
+beta = sat(beta_0 + K (x_hat - x_0)): without that term beta = K x_hat can
+only balance the constant moment with a steady altitude offset, however well
+x_hat is estimated.
+
 ``kind = nmpc`` replaces beta = sat(K x_hat) by the receding-horizon law of
 :mod:`auv_cosim.nmpc` on the same x_hat; a step it cannot solve in time falls
 back to the LQ law, saturated and rate-limited like the NMPC's own command,
@@ -119,6 +126,14 @@ class Controller:
         self.K = self.design.K.ravel().copy()
         self._K = tuple(self.K.tolist())  # for wing_angle's scalar sum
         self.speed = SpeedLoop(vehicle, design.u0, speed_loop or SpeedLoopParams())
+        #: beta_0 - K x_0 of the propeller-moment trim (0: the paper's law beta = K x_hat)
+        self.beta_offset = 0.0
+        if estimator_model.propeller_moment_model and kind != "fw_lqg":
+            from .linearisation import propeller_moment_trim
+
+            # at the propeller rate the speed loop trims to (the unscaled vehicle's), as the estimator's bias
+            x_0, beta_0 = propeller_moment_trim(model_vehicle, design.u0, self.speed.nu_trim)
+            self.beta_offset = beta_0 - float(self.K @ x_0)
         self.beta = 0.0
         self.beta_unsaturated = 0.0
         #: NMPC: wall time of the last step's solve (s; 0 for the LQ kinds) and the steps that fell back so far
@@ -128,18 +143,23 @@ class Controller:
         if kind == "nmpc":
             from .nmpc import NmpcParams, NmpcWingLaw, terminal_weight
 
+            from .linearisation import propeller_moment_trim
+
             nmpc = nmpc or NmpcParams()
             nmpc.validate()
             model = self.design.model
+            # the trim its prediction needs against the propeller's moment, at the speed loop's propeller rate
+            trim = propeller_moment_trim(model_vehicle, design.u0, self.speed.nu_trim)
             self.nmpc = NmpcWingLaw(model_vehicle, nmpc, beta_max, float(model.A[2, 4]), float(model.A[4, 4]),
-                                    terminal_weight(model_vehicle, design.u0, design.disturbance, nmpc))
+                                    terminal_weight(model_vehicle, design.u0, design.disturbance, nmpc), trim)
 
     @property
     def nu(self) -> float:
         return self.speed.nu
 
     def wing_angle(self, x_hat) -> float:
-        """beta = sat(K x_hat, beta_max) (Eq. 20) for a state estimate x_hat = (w, q, theta, k, x_f).
+        """beta = sat(K x_hat, beta_max) (Eq. 20) for a state estimate x_hat = (w, q, theta, k, x_f)
+        (plus beta_0 - K x_0 with ``propeller_moment_model``).
 
         ``x_hat``: an array or a sequence of 5 floats (what controller.fmu's inputs give).
         """
@@ -147,6 +167,8 @@ class Controller:
         k_w, k_q, k_theta, k_k, k_f = self._K
         w, q, theta, k, x_f = x_hat.tolist() if isinstance(x_hat, np.ndarray) else x_hat
         self.beta_unsaturated = k_w * w + k_q * q + k_theta * theta + k_k * k + k_f * x_f
+        if self.beta_offset:  # skipped at 0, so that the paper's law keeps its exact floating-point sum
+            self.beta_unsaturated += self.beta_offset
         self.beta = saturate(self.beta_unsaturated, self.beta_max)
         return self.beta
 

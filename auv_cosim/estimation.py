@@ -128,8 +128,9 @@ class EstimatorModelParams:
     """What the estimator's model contains beyond the paper's (docs/modelling.md)."""
 
     propeller_moment_model: int = _g(
-        0, "1", "1: the model includes the propeller's pitch moment at the trim (Eq. 7), as the plant applies it; "
-                "0: the paper's model (Eqs. 15, 26-27) without it")
+        0, "1", "1: the model includes the propeller's pitch moment at the trim (Eq. 7) as the plant applies it "
+                "(estimator: in its model's rates; controller: its internal estimator and the LQ law's trim "
+                "beta_0 + K (x_hat - x_0)); 0: the paper's model (Eqs. 15, 20, 26-27) without it")
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid value."""

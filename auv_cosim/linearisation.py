@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .altimeter import altimeter_reading
-from .linear_model import DisturbanceModel, LinearModel
+from .linear_model import DisturbanceModel, LinearModel, propeller_moment_bias
 from .seabed import make_profile
 from .vehicle import VehicleDynamics, VehicleParams, trim_propeller_rate
 
@@ -130,3 +130,57 @@ def true_linear_model(vehicle: VehicleParams, u0: float, disturbance: Disturbanc
     C = np.zeros((1, 5))
     C[0, 3] = 1.0
     return LinearModel(A=A, B=B, G=G, C=C, u0=float(u0))
+
+
+def propeller_moment_trim(vehicle: VehicleParams, u0: float, nu: float | None = None) -> tuple[np.ndarray, float]:
+    """(x_0, beta_0): the equilibrium with k = 0 over a flat floor of the vehicle with its propeller moment.
+
+    The affine model x' = A x + B beta + b of the true linearisation
+    (:func:`true_linear_model`) and the propeller's pitch moment at the trim
+    (:func:`~auv_cosim.linear_model.propeller_moment_bias`): with q = 0, f = 0
+    and k' = 0 (-w + u0 theta = 0) the w and q rows give w_0 and beta_0; x_0 =
+    (w_0, 0, w_0 / u0, 0, 0).  The LQ law beta = beta_0 + K (x_hat - x_0) then
+    holds the vehicle at k = 0 against the moment, which beta = K x_hat (Eq. 20)
+    can only do with a steady altitude offset (docs/modelling.md).  At 2 m/s:
+    beta_0 = -0.0092 rad, w_0 = 0.011 m/s.  ``nu``: the propeller rate (rev/s), default the surge trim at u0.
+    """
+    model = true_linear_model(vehicle, u0, nu=nu)
+    b = propeller_moment_bias(vehicle, u0, nu)
+    A, B = model.A, model.B
+    # unknowns (w, beta); theta = w / u0 enters the w and q rows through A[:, 2] (the restoring term)
+    rows = np.array([[A[0, 0] + A[0, 2] / u0, B[0, 0]], [A[1, 0] + A[1, 2] / u0, B[1, 0]]])
+    w_0, beta_0 = np.linalg.solve(rows, -b[:2])
+    return np.array([w_0, 0.0, w_0 / u0, 0.0, 0.0]), float(beta_0)
+
+
+#: Frequency (rad/s) at which :func:`design_on_both_models` reports the plants' phase (the issue's comparison).
+PHASE_CHECK_RAD_S = 0.1
+
+
+def plant_phase_deg(model: LinearModel, omega_rad_s: float = PHASE_CHECK_RAD_S) -> float:
+    """Phase (deg) of the plant beta -> y, C (j omega I - A)^{-1} B, at ``omega_rad_s``."""
+    n = model.A.shape[0]
+    value = (model.C @ np.linalg.solve(1j * omega_rad_s * np.eye(n) - model.A, model.B))[0, 0]
+    return float(np.degrees(np.angle(value)))
+
+
+def design_on_both_models(design, vehicle: VehicleParams) -> dict:
+    """The closed loop of an LQG/LTR or FW-LQG design on Eq. (10) and on the true linearisation.
+
+    ``design``: :class:`~auv_cosim.lqg.LqgDesign` or :class:`~auv_cosim.fwlqg.FwLqgDesign`
+    (designed on Eq. 10 of the hydro-scaled vehicle, as the paper does);
+    ``vehicle``: the plant's coefficients (unscaled).  Returns ``{"eq10": ...,
+    "true": ...}``, each a dict with ``model`` (LinearModel), ``poles``
+    (closed-loop, 1/s), ``stable``, ``margins``
+    (:class:`~auv_cosim.lqg.LoopMargins`, meaningful when stable) and
+    ``plant_phase_deg`` (at :data:`PHASE_CHECK_RAD_S`).
+    """
+    params = design.params
+    models = {"eq10": design.model, "true": true_linear_model(vehicle, params.u0, params.disturbance)}
+    out = {}
+    for name, model in models.items():
+        plant = model.as_statespace()
+        poles = design.closed_loop_poles(plant)
+        out[name] = {"model": model, "poles": poles, "stable": bool(np.all(poles.real < 0.0)),
+                     "margins": design.margins(plant), "plant_phase_deg": plant_phase_deg(model)}
+    return out

@@ -27,16 +27,20 @@ theta*_hat(0) = 0.
 Optimal-control problem over N intervals (the first of length h, the
 communication step, the others ``nmpc_interval``; beta_i held over interval i)::
 
-    min  1/2 sum_i [Q_k T_i k_{i+1}^2 + R_beta T_i beta_i^2 + R_rate (beta_i - beta_{i-1})^2 / T_i]
-         + 1/2 x_N^T P x_N + 1/2 rho s^2 + rho s
+    min  1/2 sum_i [Q_k T_i k_{i+1}^2 + R_beta T_i (beta_i - beta_0)^2 + R_rate (beta_i - beta_{i-1})^2 / T_i]
+         + 1/2 (x_N - x_0)^T P (x_N - x_0) + 1/2 rho s^2 + rho s
     s.t. |beta_i| <= beta_max,  |beta_i - beta_{i-1}| <= r T_i  (beta_{-1}: the beta applied now),
          y_d + k_{i+1} >= y_min - s,  s >= 0   (the clearance, soft so the problem is always feasible)
 
 with P the stabilising solution of the continuous Riccati equation of the true
 linearisation (:func:`~auv_cosim.linearisation.true_linear_model`) under the
 weights (Q_k, R_beta) on x = (w, q, theta, k, x_f): the cost of the rest of the
-way under the LQ law of the model the controller predicts with.  Without active
-constraints, and with R_rate = 0, the NMPC is that LQ law at small signals.
+way under the LQ law of the model the controller predicts with.  (x_0, beta_0)
+is the trim that holds k = 0 against the propeller's pitch moment, which the
+prediction contains (:func:`~auv_cosim.linearisation.propeller_moment_trim`):
+penalising beta itself would trade a steady altitude offset against the wing
+angle that trims the vehicle.  Without active constraints, and with R_rate = 0,
+the NMPC is that LQ law, beta = beta_0 + K (x - x_0), at small signals.
 
 Solvers (``nmpc_solver``; ``benchmarks/nmpc.py`` measures them):
 
@@ -70,8 +74,12 @@ from .estimation import floor_relative_rates
 from .vehicle import VehicleDynamics, VehicleParams, _propeller_input_terms, _wing_input_terms, body_rates
 
 NMPC_SOLVERS = ("sqp_rti", "sqp", "ipopt")
-#: CasADi ``conic`` plugin of the SQP's QPs (dense, active set, bounded iterations).
-QP_PLUGIN = "qpoases"
+#: The SQP's QP solver: "interior_point" (:func:`interior_point_qp`, compiled, no CasADi) or a CasADi
+#: ``conic`` plugin ("qpoases", "daqp", ...); ``benchmarks/nmpc.py`` measures them.
+INTERIOR_POINT = "interior_point"
+QP_PLUGIN = INTERIOR_POINT
+#: Iteration limit and relative tolerance of :func:`interior_point_qp`.
+IPM_MAX_ITERATIONS, IPM_TOLERANCE = 50, 1e-12
 
 #: Index of k, and of the (w, q, theta, k, x_f) block, in the prediction state z = (u, w, q, theta_c, theta, k, x_f).
 K_INDEX = 5
@@ -89,7 +97,7 @@ class NmpcParams:
 
     nmpc_horizon: int = _n(16, "1", "NMPC: shooting intervals N (the first lasts one communication step)")
     nmpc_interval: float = _n(0.25, "s", "NMPC: length of the shooting intervals after the first")
-    nmpc_substep: float = _n(0.05, "s", "NMPC: longest RK4 substep of the prediction")
+    nmpc_substep: float = _n(0.125, "s", "NMPC: longest RK4 substep of the prediction")
     nmpc_weight_altitude: float = _n(1.0, "1/m2.s", "NMPC: weight Q_k on the altitude deviation k^2 per second")
     nmpc_weight_beta: float = _n(100.0, "1/rad2.s", "NMPC: weight R_beta on beta^2 per second")
     nmpc_weight_beta_rate: float = _n(0.5, "s/rad2", "NMPC: weight R_rate on the wing rate (dbeta/dt)^2 per second")
@@ -243,7 +251,162 @@ def condense(a_mats: np.ndarray, b_vecs: np.ndarray, state_sensitivity: np.ndarr
             state_sensitivity[r, c] = s[r, c]
 
 
+@jit
+def _cholesky_solve(m: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> bool:
+    """Solve m out = rhs for symmetric positive definite m (Cholesky in place on a copy); False if not SPD."""
+    n = m.shape[0]
+    l = m.copy()
+    for j in range(n):
+        d = l[j, j]
+        for k in range(j):
+            d -= l[j, k] * l[j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        l[j, j] = d
+        for i in range(j + 1, n):
+            acc = l[i, j]
+            for k in range(j):
+                acc -= l[i, k] * l[j, k]
+            l[i, j] = acc / d
+    for i in range(n):
+        acc = rhs[i]
+        for k in range(i):
+            acc -= l[i, k] * out[k]
+        out[i] = acc / l[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = out[i]
+        for k in range(i + 1, n):
+            acc -= l[k, i] * out[k]
+        out[i] = acc / l[i, i]
+    return True
+
+
+@jit
+def _step_to_boundary(v: np.ndarray, dv: np.ndarray) -> float:
+    """Largest alpha in (0, 1] with v + alpha dv >= 0 (v > 0)."""
+    alpha = 1.0
+    for i in range(v.shape[0]):
+        if dv[i] < 0.0:
+            a = -v[i] / dv[i]
+            if a < alpha:
+                alpha = a
+    return alpha
+
+
+@jit
+def interior_point_qp(H: np.ndarray, g: np.ndarray, G: np.ndarray, h: np.ndarray, x: np.ndarray,
+                      max_iterations: int, tolerance: float) -> int:
+    """min 1/2 x^T H x + g^T x subject to G x <= h, by Mehrotra's primal-dual interior-point method.
+
+    H symmetric positive definite (n x n), G (m x n).  Each iteration solves
+    (H + G^T diag(z/s) G) dx = r by Cholesky, the predictor with sigma = 0 and
+    the corrector with sigma = (mu_aff / mu)^3 and the second-order term, and
+    steps 0.99 of the way to the boundary.  Writes x; returns the iterations
+    used, or -1 if it did not converge within ``max_iterations`` (relative
+    residuals and mu below ``tolerance``) or the system lost definiteness.
+    Work is bounded by ``max_iterations`` (about 20 suffice here).
+    """
+    n, m = H.shape[0], G.shape[0]
+    s = np.empty(m)
+    z = np.ones(m)
+    gx = G @ x  # x: the caller's start (need not be feasible; s starts positive)
+    for i in range(m):
+        s[i] = max(h[i] - gx[i], 1.0)
+    r_d = np.empty(n)
+    r_p = np.empty(m)
+    w = np.empty(m)
+    mat = np.empty((n, n))
+    rhs = np.empty(n)
+    dx = np.empty(n)
+    ds = np.empty(m)
+    dz = np.empty(m)
+    rc = np.empty(m)
+    ds_aff = np.empty(m)
+    dz_aff = np.empty(m)
+    scale_d = 1.0 + np.max(np.abs(g))
+    scale_p = 1.0 + np.max(np.abs(h))
+    for iteration in range(max_iterations):
+        hx = H @ x
+        gtz = G.T @ z
+        gx = G @ x
+        res_d = 0.0
+        for i in range(n):
+            r_d[i] = hx[i] + g[i] + gtz[i]
+            res_d = max(res_d, abs(r_d[i]))
+        res_p = 0.0
+        mu = 0.0
+        for i in range(m):
+            r_p[i] = gx[i] + s[i] - h[i]
+            res_p = max(res_p, abs(r_p[i]))
+            mu += s[i] * z[i]
+        mu /= m
+        if res_d <= tolerance * scale_d and res_p <= tolerance * scale_p and mu <= tolerance * scale_d:
+            return iteration
+        for i in range(m):
+            w[i] = z[i] / s[i]
+        for a in range(n):
+            for b in range(a, n):
+                acc = H[a, b]
+                for i in range(m):
+                    acc += G[i, a] * w[i] * G[i, b]
+                mat[a, b] = acc
+                mat[b, a] = acc
+        for stage in range(2):
+            if stage == 0:
+                for i in range(m):
+                    rc[i] = -s[i] * z[i]
+            else:
+                alpha_p = _step_to_boundary(s, ds_aff)
+                alpha_d = _step_to_boundary(z, dz_aff)
+                mu_aff = 0.0
+                for i in range(m):
+                    mu_aff += (s[i] + alpha_p * ds_aff[i]) * (z[i] + alpha_d * dz_aff[i])
+                mu_aff /= m
+                sigma = (mu_aff / mu) ** 3
+                for i in range(m):
+                    rc[i] = -s[i] * z[i] + sigma * mu - ds_aff[i] * dz_aff[i]
+            # M dx = -r_d - G^T (S^-1 rc + W r_p)
+            for a in range(n):
+                acc = -r_d[a]
+                for i in range(m):
+                    acc -= G[i, a] * (rc[i] / s[i] + w[i] * r_p[i])
+                rhs[a] = acc
+            if not _cholesky_solve(mat, rhs, dx):
+                return -1
+            gdx = G @ dx
+            for i in range(m):
+                ds[i] = -r_p[i] - gdx[i]
+                dz[i] = (rc[i] - z[i] * ds[i]) / s[i]
+            if stage == 0:
+                for i in range(m):
+                    ds_aff[i] = ds[i]
+                    dz_aff[i] = dz[i]
+        alpha = 0.99 * min(_step_to_boundary(s, ds), _step_to_boundary(z, dz))
+        alpha = min(1.0, alpha)
+        for i in range(n):
+            x[i] += alpha * dx[i]
+        for i in range(m):
+            s[i] += alpha * ds[i]
+            z[i] += alpha * dz[i]
+    return -1
+
+
 # ------------------------------------------------------------------------------------------------ controller
+
+def inequality_form(data: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(G, h) with G x <= h for the bounds and rows of :meth:`NmpcWingLaw.qp_data` (infinite sides dropped)."""
+    n = data["g"].shape[0]
+    eye = np.eye(n)
+    a = data["a"]
+    blocks = [(eye, data["ubx"]), (-eye, -data["lbx"]), (a, data["uba"]), (-a, -data["lba"])]
+    rows, limits = [], []
+    for matrix, limit in blocks:
+        keep = np.isfinite(limit)
+        rows.append(matrix[keep])
+        limits.append(limit[keep])
+    return np.vstack(rows), np.concatenate(limits)
+
 
 class _stdout_silenced:
     """File descriptor 1 sent to /dev/null for the ``with`` block (a C library's banner), restored after."""
@@ -280,9 +443,11 @@ class NmpcWingLaw:
     """
 
     def __init__(self, vehicle: VehicleParams, params: NmpcParams, beta_max: float, c_f: float, a_f: float,
-                 terminal_weight: np.ndarray, clock=time.perf_counter, qp_plugin: str = QP_PLUGIN):
-        """``terminal_weight``: P (5 x 5, :func:`terminal_weight`); ``clock``: the wall clock of the time
-        limit (s); ``qp_plugin``: CasADi's QP solver of the SQP (``benchmarks/nmpc.py`` measures others).
+                 terminal_weight: np.ndarray, trim: tuple | None = None, clock=time.perf_counter,
+                 qp_plugin: str = QP_PLUGIN):
+        """``terminal_weight``: P (5 x 5, :func:`terminal_weight`); ``trim``: (x_0 [5], beta_0) of the cost
+        (default zero); ``clock``: the wall clock of the time limit (s); ``qp_plugin``: the SQP's QP
+        solver (:data:`QP_PLUGIN`; ``benchmarks/nmpc.py`` measures others).
 
         The compiled kernels and the solver are made ready here (at the FMU's
         exitInitializationMode), so that the first step is not slower than the others.
@@ -294,6 +459,8 @@ class NmpcWingLaw:
         self.beta_max = float(beta_max)
         self.c_f, self.a_f = float(c_f), float(a_f)
         self.P = np.asarray(terminal_weight, dtype=float)
+        x_0, beta_0 = trim if trim is not None else (np.zeros(5), 0.0)
+        self.x_0, self.beta_0 = np.asarray(x_0, dtype=float).reshape(5), float(beta_0)
         self.clock = clock
         self.dynamics = VehicleDynamics(vehicle)
         n = params.nmpc_horizon
@@ -328,6 +495,7 @@ class NmpcWingLaw:
         else:
             with _stdout_silenced():  # qpOASES prints its licence on the first construction
                 self._solve_qp(self.qp_data(self.betas, 0.0), math.inf)
+        self.iterations = 0
         self.status = "not run"
 
     def _set_substeps(self) -> None:
@@ -370,7 +538,7 @@ class NmpcWingLaw:
         p, n, T = self.params, self.n, self.durations
         qk = p.nmpc_weight_altitude * T
         k_bar = self._trajectory[1:, K_INDEX]
-        x_n = self._trajectory[n, LINEAR_STATE]
+        x_n = self._trajectory[n, LINEAR_STATE] - self.x_0
         gn = self._gn[LINEAR_STATE, :]
         moves = self._moves
         move_weight = p.nmpc_weight_beta_rate / T
@@ -381,7 +549,8 @@ class NmpcWingLaw:
         H[:n, :n] = (gk.T * qk) @ gk + np.diag(p.nmpc_weight_beta * T) + (moves.T * move_weight) @ moves + gn.T @ self.P @ gn
         H[n, n] = p.nmpc_clearance_weight
         g = np.empty(n + 1)
-        g[:n] = gk.T @ (qk * k_bar) + p.nmpc_weight_beta * T * betas + moves.T @ (move_weight * d_bar) + gn.T @ (self.P @ x_n)
+        g[:n] = (gk.T @ (qk * k_bar) + p.nmpc_weight_beta * T * (betas - self.beta_0) + moves.T @ (move_weight * d_bar)
+                 + gn.T @ (self.P @ x_n))
         g[n] = p.nmpc_clearance_weight
         a = np.zeros((2 * n, n + 1))
         a[:n, :n] = moves
@@ -403,8 +572,9 @@ class NmpcWingLaw:
         k = traj[1:, K_INDEX]
         moves = np.diff(np.concatenate(([beta_prev], betas)))
         s = max(0.0, float(np.max(self.k_min - k)))
-        x_n = traj[n, LINEAR_STATE]
-        return float(0.5 * np.sum(p.nmpc_weight_altitude * T * k * k) + 0.5 * np.sum(p.nmpc_weight_beta * T * betas**2)
+        x_n = traj[n, LINEAR_STATE] - self.x_0
+        return float(0.5 * np.sum(p.nmpc_weight_altitude * T * k * k)
+                     + 0.5 * np.sum(p.nmpc_weight_beta * T * (betas - self.beta_0)**2)
                      + 0.5 * np.sum(p.nmpc_weight_beta_rate * moves**2 / T) + 0.5 * x_n @ self.P @ x_n
                      + 0.5 * p.nmpc_clearance_weight * s * s + p.nmpc_clearance_weight * s)
 
@@ -433,7 +603,15 @@ class NmpcWingLaw:
         return self._qp
 
     def _solve_qp(self, data: dict, time_left: float):
-        """delta x of the QP, or None (qpOASES failed or ran out of time)."""
+        """delta x of the QP, or None (the QP solver failed or ran out of time)."""
+        if self.qp_plugin == INTERIOR_POINT:
+            G, h = inequality_form(data)
+            x = np.zeros(self.n + 1)
+            iterations = interior_point_qp(data["h"], data["g"], G, h, x, IPM_MAX_ITERATIONS, IPM_TOLERANCE)
+            if iterations < 0 or not np.all(np.isfinite(x)):
+                self.status = f"QP solver: no convergence in {IPM_MAX_ITERATIONS} interior-point iterations"
+                return None
+            return x
         solver = self._qp_solver()
         result = solver(h=data["h"], g=data["g"], a=data["a"], lba=data["lba"], uba=data["uba"], lbx=data["lbx"],
                         ubx=data["ubx"])
@@ -551,10 +729,10 @@ class _IpoptProblem:
         durations = casadi.MX.sym("T", n)
         betas, s = x[:n], x[n]
         out = self.outputs(betas)
-        k, x_n = out[:n], out[n:]
+        k, x_n = out[:n], out[n:] - casadi.DM(law.x_0)
         moves = betas - casadi.vertcat(beta_prev, betas[:n - 1])
         cost = (0.5 * casadi.sum1(p.nmpc_weight_altitude * durations * k**2)
-                + 0.5 * casadi.sum1(p.nmpc_weight_beta * durations * betas**2)
+                + 0.5 * casadi.sum1(p.nmpc_weight_beta * durations * (betas - law.beta_0)**2)
                 + 0.5 * casadi.sum1(p.nmpc_weight_beta_rate * moves**2 / durations)
                 + 0.5 * casadi.mtimes([x_n.T, casadi.DM(law.P), x_n])
                 + 0.5 * p.nmpc_clearance_weight * s**2 + p.nmpc_clearance_weight * s)

@@ -85,6 +85,37 @@ DIAGNOSTIC_PLANT = {"propeller_pitch_moment": 0.0}
 
 HOLDS, PARTLY, FAILS, NOT_EVALUATED = "holds", "partly holds", "does not hold", "not evaluated"
 
+#: The NMPC (Sec. 6.3, auv_cosim/nmpc.py) on the paper's scenarios that issue 15 names, as
+#: ``--start-values controller.kind nmpc`` runs them (everything else, the estimator too, unchanged).
+NMPC_FIGURES = ("fig25", "fig27", "fig29", "fig33")
+NMPC_SUFFIX = "+nmpc"
+#: The LQG/LTR+EKF counterpart of an ``nmpc_*`` scenario: the same parameters with controller.kind = lqg_ltr.
+LQG_SUFFIX = "+lqg"
+NMPC_RATIO_MAX = 0.7  # issue 15: max |y - y_d| at most 0.7x that of LQG/LTR+EKF
+#: (paper's estimator, with the propeller-moment model): the same floor and design, issue 15 item 3.
+PROPELLER_PAIRS = (("fig07", "prop_line"), ("fig09", "prop_sinusoid"))
+
+
+def _is_nmpc(values: dict) -> bool:
+    return values.get("controller", {}).get("kind") == "nmpc"
+
+
+def variant_runs(scenarios: dict) -> dict:
+    """The extra runs of the NMPC section: ``fig25+nmpc`` etc. and ``nmpc_*+lqg`` (see the constants)."""
+    out = {}
+    for name in NMPC_FIGURES:
+        if name in scenarios:
+            description, values = scenarios[name]
+            variant = {c: dict(v) for c, v in values.items()}
+            variant["controller"]["kind"] = "nmpc"
+            out[name + NMPC_SUFFIX] = (description + " [controller.kind = nmpc]", variant)
+    for name, (description, values) in scenarios.items():
+        if _is_nmpc(values):
+            variant = {c: dict(v) for c, v in values.items()}
+            variant["controller"]["kind"] = "lqg_ltr"
+            out[name + LQG_SUFFIX] = (description + " [controller.kind = lqg_ltr]", variant)
+    return out
+
 
 # ----------------------------------------------------------------------------------------------- running
 
@@ -186,7 +217,7 @@ def run_matrix(scenarios: dict, stop_time: float = DEFAULT_STOP_TIME, step: floa
                ssp_path: str = DEFAULT_SSP) -> dict:
     """Run ``{name: (description, values)}`` on ``workers`` processes; ``{name: Outcome}``."""
     tasks = [(name, values, stop_time, step, cosim, ssp_path,
-              os.path.join(figure_dir, f"{name}.png") if figure_dir and DIAGNOSTIC_SUFFIX not in name else None,
+              os.path.join(figure_dir, f"{name}.png") if figure_dir and "+" not in name else None,
               description)
              for name, (description, values) in scenarios.items()]
     if workers <= 1:
@@ -224,9 +255,10 @@ DESIGN_FAMILIES = (
 def design_curve_figures(outdir: str) -> list[tuple[str, str]]:
     """Figure 2 and Figure 6 families (:mod:`auv_cosim.design_curves`) as PNGs under ``outdir/figures``.
 
-    Returns ``[(caption, relative path)]``; empty when the module is missing
-    (the page then says so).  A family that fails to design is captioned
-    with its error instead.
+    Each shows the controllers' magnitude and their loops on Eq. (10) and on
+    the true linearisation (``true_linearisation=True``).  Returns ``[(caption,
+    relative path)]``; empty when the module is missing (the page then says
+    so).  A family that fails to design is captioned with its error instead.
     """
     try:
         from auv_cosim import design_curves
@@ -237,10 +269,11 @@ def design_curve_figures(outdir: str) -> list[tuple[str, str]]:
         rel = f"figures/figure{fig_no}_{kind}_{parameter}.png"
         name = "LQG/LTR" if kind == "lqg_ltr" else "FW-LQG"
         caption = (f"Figure {fig_no}: {name} controller magnitude |C(jw)| (y to beta), {parameter} = "
-                   + ", ".join(f"{v:g}" for v in values))
+                   + ", ".join(f"{v:g}" for v in values)
+                   + "; its loop on Eq. (10) (solid) and on the true linearisation (dashed)")
         try:
             func = design_curves.lqg_ltr_curves if kind == "lqg_ltr" else design_curves.fw_lqg_curves
-            curves = func(parameter, values)
+            curves = func(parameter, values, true_linearisation=True)
             os.makedirs(os.path.join(outdir, "figures"), exist_ok=True)
             design_curves.plot_curves(curves, os.path.join(outdir, rel), caption)
         except Exception as exc:  # a broken design family is reported, the rest of the page still builds
@@ -248,6 +281,55 @@ def design_curve_figures(outdir: str) -> list[tuple[str, str]]:
             continue
         made.append((caption, rel))
     return made
+
+
+#: Designs checked on Eq. (10) and on the true linearisation: (label, kind, DesignParams fields, weights or None).
+#: The matrix's LQG/LTR designs, the FW-LQG of the fw_* scenarios (Figure 6's weights) and the from_corner scan
+#: of docs/report.md (corner w_c, ratio r).
+def _checked_designs():
+    designs = [("LQG/LTR, Figs. 3-9", "lqg_ltr", {}, None),
+               ("LQG/LTR, Figs. 12-17 (u0 = 1)", "lqg_ltr", {"u0": 1.0}, None),
+               ("LQG/LTR, Figs. 18-23 (u0 = 3)", "lqg_ltr", {"u0": 3.0}, None),
+               ("LQG/LTR, Figs. 24-27", "lqg_ltr", {"R_c": 50.0, "R_o": 1.0}, None),
+               ("LQG/LTR, Figs. 28-31", "lqg_ltr", {"R_c": 100.0, "R_o": 1.0}, None),
+               ("LQG/LTR, Figs. 32-33 (hydro_scale 0.5)", "lqg_ltr", {"R_c": 10.0, "R_o": 1.0, "hydro_scale": 0.5},
+                None),
+               ("FW-LQG, fw_* (Figure 6 weights)", "fw_lqg", {}, (0.01, 100.0))]
+    for corner in (0.3, 1.0, 3.0):
+        for ratio in (3.0, 10.0, 30.0):
+            designs.append((f"FW-LQG, w_c = {corner:g} rad/s, r = {ratio:g}", "fw_lqg", {}, (corner, ratio)))
+    return designs
+
+
+def design_checks() -> list[dict]:
+    """Each design of :func:`_checked_designs` closed on Eq. (10) and on the true linearisation.
+
+    ``[{"label", "eq10": {...}, "true": {...}}]`` with, per model, ``stable``,
+    ``max_re`` (largest real part of the closed-loop poles, 1/s) and
+    ``disk_margin`` (nan when unstable): :func:`auv_cosim.linearisation.design_on_both_models`.
+    """
+    from dataclasses import replace
+
+    from auv_cosim.fwlqg import FrequencyWeights, fw_lqg_design
+    from auv_cosim.linearisation import design_on_both_models
+    from auv_cosim.lqg import DesignParams, lqg_ltr_design
+    from auv_cosim.vehicle import VehicleParams
+
+    vehicle = VehicleParams()
+    rows = []
+    for label, kind, fields, corner_ratio in _checked_designs():
+        params = replace(DesignParams(), **fields)
+        if kind == "fw_lqg":
+            design = fw_lqg_design(vehicle, params, FrequencyWeights.from_corner(*corner_ratio))
+        else:
+            design = lqg_ltr_design(vehicle, params)
+        both = design_on_both_models(design, vehicle)
+        row = {"label": label}
+        for key, loop in both.items():
+            row[key] = {"stable": loop["stable"], "max_re": float(np.max(loop["poles"].real)),
+                        "disk_margin": loop["margins"].disk_margin if loop["stable"] else math.nan}
+        rows.append(row)
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------- claims
@@ -511,8 +593,100 @@ PAIR_METRICS = ("max_abs_altitude_error", "rms_altitude_error", "convergence_tim
                 "rms_f_estimation_error", "min_altitude")
 
 
+def nmpc_comparison(scenarios: dict, all_metrics: dict, outcomes: dict) -> list[dict]:
+    """The NMPC against LQG/LTR+EKF on the same scenario: one row per pair that ran.
+
+    Pairs: (figNN, figNN+nmpc) for :data:`NMPC_FIGURES` and (nmpc_x+lqg,
+    nmpc_x) for the ``nmpc_*`` scenarios.  Each row: ``label``, ``lqg`` and
+    ``nmpc`` (:func:`run_metrics` dicts), ``ratio`` of max |y - y_d|, the
+    NMPC's ``solve_time`` percentiles (s) and ``fallbacks``.
+    """
+    pairs = [(name, name, name + NMPC_SUFFIX) for name in NMPC_FIGURES]
+    pairs += [(name, name + LQG_SUFFIX, name) for name, (_d, values) in scenarios.items() if _is_nmpc(values)]
+    rows = []
+    for label, lqg, nmpc in pairs:
+        if lqg not in all_metrics or nmpc not in all_metrics:
+            continue
+        results = outcomes[nmpc].results
+        solve = np.asarray(results["solve_time"], dtype=float)[1:]  # t = 0 has no solve
+        rows.append({"label": label, "lqg": all_metrics[lqg], "nmpc": all_metrics[nmpc],
+                     "ratio": _ratio(all_metrics[nmpc]["max_abs_altitude_error"],
+                                     all_metrics[lqg]["max_abs_altitude_error"]),
+                     "solve_p50": float(np.percentile(solve, 50)), "solve_p99": float(np.percentile(solve, 99)),
+                     "solve_max": float(np.max(solve)), "fallbacks": int(results["nmpc_fallbacks"][-1]),
+                     "stopped": outcomes[nmpc].stopped or outcomes[lqg].stopped})
+    return rows
+
+
+def _nmpc_section(rows: list[dict], step: float) -> list[str]:
+    lines = ["## NMPC (Sec. 6.3) against LQG/LTR+EKF", "",
+             "`controller.kind = nmpc` (auv_cosim/nmpc.py, docs/design.md): the receding-horizon law the paper "
+             "proposes in Sec. 6.3, on the same state feedback (x_hat of the scenario's estimator, no look-ahead), "
+             "predicting with the nonlinear vehicle (Eqs. 1-7) and the controller's own coefficients, |beta| <= "
+             "beta_max, |dbeta/dt| <= 1 rad/s, soft clearance y >= 2 m, one SQP real-time iteration per step. "
+             f"figNN rows: the paper's scenario with `--start-values controller.kind nmpc` (estimator unchanged); "
+             f"nmpc_* rows: the scenario against itself with controller.kind = lqg_ltr. Verdict: max |y - y_d| at "
+             f"most {NMPC_RATIO_MAX:g}x that of LQG/LTR+EKF and no floor contact. Solve times are wall times of "
+             f"this run (they depend on the machine's load); a step over nmpc_time_limit falls back to the LQ law.",
+             ""]
+    header = ("scenario", "max|y-y_d| LQG/LTR+EKF (m)", "NMPC (m)", "ratio", f"<= {NMPC_RATIO_MAX:g}",
+              "min altitude LQ / NMPC (m)", "RMS after conv. LQ / NMPC (m)", "beta reversals/s LQ / NMPC",
+              "solve p50 / p99 / max (ms)", f"p99 <= {step * 1e3:g} ms", "fallbacks")
+    body = []
+    for r in rows:
+        lq, nm = r["lqg"], r["nmpc"]
+        contact = nm["min_altitude"] <= 0.0
+        body.append((r["label"], _fmt(lq["max_abs_altitude_error"]), _fmt(nm["max_abs_altitude_error"]),
+                     _fmt(r["ratio"]), "yes" if r["ratio"] <= NMPC_RATIO_MAX and not contact else "no",
+                     f"{_fmt(lq['min_altitude'])} / {_fmt(nm['min_altitude'])}",
+                     f"{_fmt(lq['rms_altitude_error_converged'])} / {_fmt(nm['rms_altitude_error_converged'])}",
+                     f"{_fmt(lq['beta_reversal_rate'])} / {_fmt(nm['beta_reversal_rate'])}",
+                     f"{r['solve_p50'] * 1e3:.2f} / {r['solve_p99'] * 1e3:.2f} / {r['solve_max'] * 1e3:.1f}",
+                     "yes" if r["solve_p99"] <= step else "no", str(r["fallbacks"])))
+    lines += [_md_table(header, body), "",
+              "Why the ratio is not reached on the line (docs/report.md): with |beta| <= 10 deg no wing command, "
+              "even one chosen knowing the initial state and the floor, keeps fig25's deviation under 1.73 m "
+              "(`benchmarks/nmpc.py` computes that bound); on fig29 and fig33 the estimator's start (x_hat = 0 "
+              "while the vehicle is 1 m high and 0.5 rad nose-down to the floor) sets the transient for any law "
+              "that uses x_hat.", ""]
+    return lines
+
+
+def _design_section(rows: list[dict]) -> list[str]:
+    lines = ["## Designs on Eq. (10) and on the true linearisation", "",
+             "Every design is made on Eq. (10), as the paper does. Eq. (10) leaves out the wing's incidence lift "
+             "(larger than the C_zw drag) and the propeller's heave force, so at low frequency its phase from beta "
+             "to y is -150 deg where the vehicle's own linearisation (numerical Jacobian of Eqs. 1-7 and the "
+             "altimeter at the trim, `auv-cosim design --true-linearisation`) has -4 deg at 0.1 rad/s. The same "
+             "controllers closed on both:", ""]
+    header = ("design", "Eq. (10): stable", "max Re (1/s)", "disk margin", "true lin.: stable", "max Re (1/s)",
+              "disk margin")
+    body = [(r["label"], "yes" if r["eq10"]["stable"] else "**no**", _fmt(r["eq10"]["max_re"]),
+             _fmt(r["eq10"]["disk_margin"]), "yes" if r["true"]["stable"] else "**no**", _fmt(r["true"]["max_re"]),
+             _fmt(r["true"]["disk_margin"])) for r in rows]
+    return lines + [_md_table(header, body), ""]
+
+
+def _propeller_section(metrics: dict) -> list[str]:
+    rows = [(f"{paper} / {model}", _fmt(metrics[paper]["final_altitude_error"], 3),
+             _fmt(metrics[model]["final_altitude_error"], 3), _fmt(metrics[paper]["rms_altitude_error_converged"]),
+             _fmt(metrics[model]["rms_altitude_error_converged"]), _fmt(metrics[paper]["max_abs_altitude_error"]),
+             _fmt(metrics[model]["max_abs_altitude_error"]))
+            for paper, model in PROPELLER_PAIRS if paper in metrics and model in metrics]
+    if not rows:
+        return []
+    return ["## The propeller-moment model (estimator.propeller_moment_model)", "",
+            "The plant's propeller pitch moment (Eq. 7, about -17 N m at trim) in the estimator's model and the LQ "
+            "law's trim, beta = beta_0 + K (x_hat - x_0) (docs/modelling.md); the paper's scenarios keep the paper's "
+            "estimator and law.", "",
+            _md_table(("paper / with the model", "final y-y_d paper (m)", "with the model (m)",
+                       "RMS after conv. paper (m)", "with the model (m)", "max|y-y_d| paper (m)",
+                       "with the model (m)"), rows), ""]
+
+
 def render_page(scenarios: dict, outcomes: dict, metrics: dict, claims: list, settings: dict,
-                design_figures: list, diagnostic: dict | None = None, diagnostic_claims: list | None = None) -> str:
+                design_figures: list, diagnostic: dict | None = None, diagnostic_claims: list | None = None,
+                nmpc_rows: list | None = None, designs: list | None = None) -> str:
     """The Markdown page of the report."""
     lines = [
         "# Scenario-matrix report: the paper's claims against our runs", "",
@@ -564,6 +738,11 @@ def render_page(scenarios: dict, outcomes: dict, metrics: dict, claims: list, se
                                   _fmt(m["convergence_time"]), _fmt(diagnostic[n]["convergence_time"]),
                                   _fmt(m["rms_f_estimation_error"]), _fmt(diagnostic[n]["rms_f_estimation_error"]))
                                  for n, m in metrics.items() if n in diagnostic]), ""]
+    if nmpc_rows:
+        lines += _nmpc_section(nmpc_rows, settings["step"])
+    lines += _propeller_section(metrics)
+    if designs:
+        lines += _design_section(designs)
     lines += ["## Linear estimator vs EKF, side by side", "",
               "Same plant and controller parameters in each pair; only the estimator differs.", ""]
     header = ("metric", "unit")
@@ -633,8 +812,11 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
     scenarios = _select(load_scenarios(scenario_dir), only)
     figure_dir = os.path.join(output, "figures") if figures else None
     to_run = dict(scenarios)
+    to_run.update(variant_runs(scenarios))
     if diagnose:
         for name, (description, values) in scenarios.items():
+            if _is_nmpc(values):  # the diagnostic concerns the paper's LQ designs (and an NMPC run costs 20x)
+                continue
             variant = {c: dict(v) for c, v in values.items()}
             variant["plant"].update(DIAGNOSTIC_PLANT)
             to_run[name + DIAGNOSTIC_SUFFIX] = (description + " [propeller pitch moment off]", variant)
@@ -642,11 +824,13 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
         raise ValueError(f"--cosim needs {ssp_path}; build it with `auv-cosim build`")
     outcomes = run_matrix(to_run, stop_time, step, workers, cosim, figure_dir, ssp_path)
     all_metrics = {n: run_metrics(o.results, band=band) for n, o in outcomes.items() if o.results is not None}
-    metrics = {n: m for n, m in all_metrics.items() if not n.endswith(DIAGNOSTIC_SUFFIX)}
+    metrics = {n: m for n, m in all_metrics.items() if "+" not in n}
     diagnostic = {n[: -len(DIAGNOSTIC_SUFFIX)]: m for n, m in all_metrics.items() if n.endswith(DIAGNOSTIC_SUFFIX)}
-    outcomes_main = {n: o for n, o in outcomes.items() if not n.endswith(DIAGNOSTIC_SUFFIX)}
+    outcomes_main = {n: o for n, o in outcomes.items() if "+" not in n}
     claims = evaluate_claims(metrics, band)
     diagnostic_claims = evaluate_claims(diagnostic, band) if diagnose else []
+    nmpc_rows = nmpc_comparison(scenarios, all_metrics, outcomes)
+    designs = design_checks()
     design_figures = design_curve_figures(output) if figures else None
     settings = {
         "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
@@ -658,9 +842,10 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
     _atomic_write_text(os.path.join(output, "metrics.csv"), metrics_csv(all_metrics))
     _atomic_write_text(os.path.join(output, "index.md"),
                        render_page(scenarios, outcomes_main, metrics, claims, settings, design_figures,
-                                   diagnostic, diagnostic_claims))
+                                   diagnostic, diagnostic_claims, nmpc_rows, designs))
     return {"output": output, "metrics": metrics, "claims": claims, "outcomes": outcomes_main,
-            "diagnostic_metrics": diagnostic, "diagnostic_claims": diagnostic_claims,
+            "diagnostic_metrics": diagnostic, "diagnostic_claims": diagnostic_claims, "nmpc": nmpc_rows,
+            "designs": designs,
             "seconds": _time.perf_counter() - t0}
 
 
@@ -785,6 +970,9 @@ def regenerate_references(directory: str = REFERENCE_DIRECTORY, scenario_dir: st
                           only: list | None = None) -> list[str]:
     """Rewrite the stored references from the in-process reference run; returns the scenario names written."""
     scenarios = _select(load_scenarios(scenario_dir), only)
+    # an NMPC run falls back to the LQ law for a step over its wall-time limit, so its trajectory depends on the
+    # machine's load: not a reference
+    scenarios = {n: sv for n, sv in scenarios.items() if not _is_nmpc(sv[1])}
     outcomes = run_matrix(scenarios, stop_time, step, workers)
     written = []
     for name, o in outcomes.items():

@@ -78,6 +78,12 @@ def typed_value(name: str, text):
     Integer outside the FMI range (:func:`auv_cosim.parameters.coerce`).
     """
     component, parameter = split_name(name)
+    if parameter_type(name) is int and isinstance(text, str):
+        # coerce() takes no text for an Integer (an SSV types its values); a grid's values are text
+        try:
+            text = int(text.strip())
+        except ValueError:
+            raise SweepError(f"{component} parameter {parameter}={text!r} is not a valid int") from None
     try:
         value = coerce(component, {parameter: text})[parameter]
     except ValueError as exc:

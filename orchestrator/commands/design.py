@@ -6,6 +6,7 @@ Examples::
     auv-cosim design --fw --fw-a1 1 --fw-b1 0.01 --fw-a2 0.01 --fw-b2 1
     auv-cosim design --family R_c=1,10,30,100 --plot build/fig02_rc.png
     auv-cosim design --fw --family ratio=1,3,10,30,100 --plot build/fig06_ratio.png
+    auv-cosim design --fw --true-linearisation --family ratio=1,3,10 --plot build/fig06_true.png
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ Conventions (docs/design.md): beta = K x_hat (Eq. 20), K = -R_c^-1 B^T P (Eq. 22
 M = S C^T R_o^-1 (Eq. 24); for --fw, K and M are the gains of the augmented model
 (x3, x, x1) and "controller" is C_FW = F3 C_bar (Eq. 38).  Margins are at the
 plant input with L(s) = -C(s) P(s); gain margins are factors, null when there is
-no crossing.  Complex numbers are [re, im] pairs."""
+no crossing.  Complex numbers are [re, im] pairs.  --true-linearisation also
+closes the loop on the numerical Jacobian of the nonlinear vehicle and altimeter
+at the trim (auv_cosim/linearisation.py), which has the wing's incidence lift and
+the propeller's heave force that Eq. (10) leaves out."""
 
 
 def register(subparsers) -> None:
@@ -43,6 +47,10 @@ def register(subparsers) -> None:
                                    ("b1", 0.01, "F1 pole b (rad/s)"), ("k2", 1.0, "F2 gain k"),
                                    ("a2", 0.01, "F2 zero a (rad/s)"), ("b2", 1.0, "F2 pole b (rad/s)")):
         p.add_argument(f"--fw-{name}", type=float, default=default, help=f"{meaning} (default {default:g})")
+    p.add_argument("--true-linearisation", action="store_true",
+                   help="also the poles and margins of the same controller on the numerical Jacobian of the "
+                        "nonlinear vehicle and altimeter at the trim, next to those on Eq. (10); with --plot the "
+                        "loop's frequency response on both")
     p.add_argument("--json", action="store_true", help="print the design as JSON")
     p.add_argument("-o", "--output", type=Path, default=None, metavar="FILE", help="also write the JSON to FILE")
     p.add_argument("--family", default=None, metavar="NAME=V1,V2,...",
@@ -64,7 +72,7 @@ def run(args) -> int:
     vehicle = VehicleParams()
     try:
         design = fw_lqg_design(vehicle, params, weights) if args.fw else lqg_ltr_design(vehicle, params)
-        result = design_summary(design, vehicle, fw=args.fw)
+        result = design_summary(design, vehicle, fw=args.fw, true_linearisation=args.true_linearisation)
         if args.plot is not None:
             _plot(args, design, params, weights, vehicle)
         elif args.family is not None:
@@ -81,8 +89,13 @@ def run(args) -> int:
     return 0
 
 
-def design_summary(design, vehicle, fw: bool) -> dict:
-    """JSON-ready dictionary of a design: model, gains, controller, poles, margins."""
+def design_summary(design, vehicle, fw: bool, true_linearisation: bool = False) -> dict:
+    """JSON-ready dictionary of a design: model, gains, controller, poles, margins.
+
+    ``true_linearisation``: also ``true_linearisation`` (A, B, open- and
+    closed-loop poles, stability, margins and the plant's phase at 0.1 rad/s
+    on the vehicle's numerical Jacobian) and ``plant_phase_deg`` of Eq. (10).
+    """
     import numpy as np
 
     from auv_cosim.linear_model import linear_model
@@ -121,6 +134,18 @@ def design_summary(design, vehicle, fw: bool) -> dict:
         out["nominal_plant"] = {"closed_loop_poles": _pairs(nominal_poles),
                                 "closed_loop_stable": bool(np.all(nominal_poles.real < 0.0)),
                                 "margins": _finite_or_none(design.margins(nominal).as_dict())}
+    if true_linearisation:
+        from auv_cosim.linearisation import PHASE_CHECK_RAD_S, design_on_both_models
+
+        both = design_on_both_models(design, vehicle)
+        true = both["true"]
+        out["plant_phase_deg"] = {"omega_rad_s": PHASE_CHECK_RAD_S, "eq10": both["eq10"]["plant_phase_deg"],
+                                  "true": true["plant_phase_deg"]}
+        out["true_linearisation"] = {"A": true["model"].A.tolist(), "B": true["model"].B.tolist(),
+                                     "open_loop_poles": _pairs(np.linalg.eigvals(true["model"].A)),
+                                     "closed_loop_poles": _pairs(true["poles"]),
+                                     "closed_loop_stable": true["stable"],
+                                     "margins": _finite_or_none(true["margins"].as_dict())}
     return out
 
 
@@ -148,7 +173,48 @@ def readable_summary(result: dict) -> str:
         lines.append(f"  on the nominal plant (hydro_scale 1): {'stable' if n['closed_loop_stable'] else 'UNSTABLE'}")
         if n["closed_loop_stable"]:
             lines.append(_margin_line("  margins on the nominal plant", n["margins"]))
+    if "true_linearisation" in result:
+        lines += _side_by_side(result)
     return "\n".join(lines) + "\n"
+
+
+def _side_by_side(result: dict) -> list[str]:
+    """The loop on Eq. (10) and on the true linearisation, one column each."""
+    true = result["true_linearisation"]
+    phase = result["plant_phase_deg"]
+    columns = [("Eq. (10)", result["closed_loop_stable"], result["closed_loop_poles"], result["margins"],
+                phase["eq10"]),
+               ("true linearisation", true["closed_loop_stable"], true["closed_loop_poles"], true["margins"],
+                phase["true"])]
+
+    def f(value, fmt=".4g"):
+        return "none" if value is None else format(value, fmt)
+
+    def cells(stable, poles, m):
+        worst = max(re for re, _im in poles)
+        if not stable:
+            return [f"UNSTABLE (max Re {worst:+.4g} 1/s)"] + ["-"] * 4
+        up = "none" if m["gain_margin"] is None else f"x{f(m['gain_margin'])} at {f(m['phase_crossover_rad_s'])}"
+        down = ("none" if not m["gain_margin_lower"]
+                else f"x{f(m['gain_margin_lower'])} at {f(m['phase_crossover_lower_rad_s'])}")
+        return [f"stable (max Re {worst:+.4g} 1/s)", up, down,
+                f"{f(m['phase_margin_deg'], '.3g')} deg at {f(m['gain_crossover_rad_s'])}",
+                f"{f(m['disk_margin'])} (x{f(m['disk_gain_margin'])}, {f(m['disk_phase_margin_deg'], '.3g')} deg)"]
+
+    rows = [f"plant phase at {phase['omega_rad_s']:g} rad/s", "closed loop", "gain margin up (rad/s)",
+            "gain margin down (rad/s)", "phase margin (rad/s)", "disk margin alpha"]
+    values = [[f"{ph:.1f} deg"] + cells(stable, poles, m) for _n, stable, poles, m, ph in columns]
+    width = max(len(r) for r in rows) + 2
+    col = max(len(v) for column in values for v in column) + 2
+    lines = ["  the same controller on Eq. (10) and on the true linearisation (numerical Jacobian of the vehicle "
+             "and altimeter at the trim):",
+             "    " + " " * width + "".join(f"{name:<{col}}" for name, *_ in columns)]
+    for i, row in enumerate(rows):
+        lines.append("    " + f"{row:<{width}}" + "".join(f"{column[i]:<{col}}" for column in values))
+    lines.append("  closed-loop poles on the true linearisation:")
+    for re, im in true["closed_loop_poles"]:
+        lines.append(f"    {re:+.5g} {im:+.5g}j")
+    return lines
 
 
 def _margin_line(prefix: str, m: dict) -> str:
@@ -177,8 +243,11 @@ def _plot(args, design, params, weights, vehicle) -> None:
 
     if args.family is None:
         omega = design_curves.DEFAULT_OMEGA
+        loops, stable = (design_curves.loop_responses([design], vehicle, omega) if args.true_linearisation
+                         else (None, None))
         curves = design_curves.DesignCurves("fw_lqg" if args.fw else "lqg_ltr", "R_c", (params.R_c,), omega,
-                                            design_curves.magnitude_response(design.controller(), omega)[None, :])
+                                            design_curves.magnitude_response(design.controller(), omega)[None, :],
+                                            loops, stable)
     else:
         name, _, text = args.family.partition("=")
         try:
@@ -192,11 +261,13 @@ def _plot(args, design, params, weights, vehicle) -> None:
                 raise UserError(f"--family {name!r}: with --fw NAME is one of {', '.join(design_curves.FW_PARAMETERS)}")
             # The family varies corner/ratio of symmetric weights; the other one is taken from F1.
             corner, ratio = weights.fw_b1, weights.fw_a1 / weights.fw_b1
-            curves = design_curves.fw_lqg_curves(name, values, corner, ratio, params, vehicle)
+            curves = design_curves.fw_lqg_curves(name, values, corner, ratio, params, vehicle,
+                                                 true_linearisation=args.true_linearisation)
         else:
             if name not in design_curves.LQG_PARAMETERS:
                 raise UserError(f"--family {name!r}: NAME is one of {', '.join(design_curves.LQG_PARAMETERS)}")
-            curves = design_curves.lqg_ltr_curves(name, values, params, vehicle)
+            curves = design_curves.lqg_ltr_curves(name, values, params, vehicle,
+                                                  true_linearisation=args.true_linearisation)
     if args.plot.parent and not args.plot.parent.exists():
         raise UserError(f"--plot {args.plot}: directory {args.plot.parent} does not exist")
     design_curves.plot_curves(curves, args.plot)
