@@ -444,7 +444,7 @@ class NmpcWingLaw:
 
     def __init__(self, vehicle: VehicleParams, params: NmpcParams, beta_max: float, c_f: float, a_f: float,
                  terminal_weight: np.ndarray, trim: tuple | None = None, clock=time.perf_counter,
-                 qp_plugin: str = QP_PLUGIN):
+                 qp_plugin: str | None = None):
         """``terminal_weight``: P (5 x 5, :func:`terminal_weight`); ``trim``: (x_0 [5], beta_0) of the cost
         (default zero); ``clock``: the wall clock of the time limit (s); ``qp_plugin``: the SQP's QP
         solver (:data:`QP_PLUGIN`; ``benchmarks/nmpc.py`` measures others).
@@ -453,7 +453,7 @@ class NmpcWingLaw:
         exitInitializationMode), so that the first step is not slower than the others.
         """
         params.validate()
-        self.qp_plugin = qp_plugin
+        self.qp_plugin = qp_plugin or QP_PLUGIN  # the module's, looked up now (a benchmark may set it)
         self.params = params
         self.vehicle = vehicle
         self.beta_max = float(beta_max)
