@@ -57,6 +57,8 @@ SIGNAL_SOURCES = {
     **{name: ("estimator", name) for name in ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat", "f_hat")},
 }
 assert set(SIGNAL_SOURCES) == set(SIGNAL_NAMES)
+#: Recorded columns an FMU may lack (a controller that is no NMPC, e.g. a third party's): recorded as 0 then.
+OPTIONAL_SIGNALS = frozenset({"solve_time", "nmpc_fallbacks"})
 #: CSV columns: time, then :data:`auv_cosim.closed_loop.SIGNALS` in order.
 COLUMNS = ("time",) + SIGNAL_NAMES
 
@@ -399,7 +401,8 @@ def check_replacement(system, component: str, original, replacement) -> None:
     """
     used = {c.start_connector for c in system.connections if c.start_element == component}
     used |= {c.end_connector for c in system.connections if c.end_element == component}
-    used |= {variable for comp, variable in SIGNAL_SOURCES.values() if comp == component}
+    used |= {variable for column, (comp, variable) in SIGNAL_SOURCES.items()
+             if comp == component and column not in OPTIONAL_SIGNALS}
     old, new = _variables(original), _variables(replacement)
     missing = sorted(name for name in used if name in old and name not in new)
     different = []
@@ -596,17 +599,23 @@ class FmuSystem:
         for c in system.connections:
             if c.start_connector not in wanted[c.start_element]:
                 wanted[c.start_element].append(c.start_connector)
+        absent = []  # optional columns whose FMU lacks the variable: a constant 0 slot after the outputs
         for column in SIGNAL_NAMES:
             component, variable = SIGNAL_SOURCES[column]
             if component not in wanted:
                 raise UserError(f"{system.path}: no component {component!r} for the recorded column {column!r}")
-            if variable not in wanted[component]:
+            if column in OPTIONAL_SIGNALS and variable not in _variables(self.model_descriptions[component]):
+                absent.append((component, variable))
+            elif variable not in wanted[component]:
                 wanted[component].append(variable)
         slot = {}
         lo = 0
         for c in system.components:
             for variable in wanted[c.name]:
                 slot[(c.name, variable)] = len(slot)
+        n_outputs = len(slot)
+        for key in absent:
+            slot[key] = len(slot)
         #: (component, variable) of each buffer slot
         self.slot_names = list(slot)
         for c in system.components:
@@ -641,7 +650,8 @@ class FmuSystem:
         self.stepper = "c" if _c_stepper() is not None else "python"
         # The values of every output the master reads, each slave's contiguous: a list for the Python step,
         # a C array for the C step (which writes the slaves' outputs straight into it).
-        self.buffer = (ctypes.c_double * lo)() if self.stepper == "c" else [0.0] * lo
+        self.buffer = (ctypes.c_double * len(slot))() if self.stepper == "c" else [0.0] * len(slot)
+        assert lo == n_outputs
         for s in self.slaves:
             s.prepare_real_arrays()
             self.buffer[s.out_lo:s.out_hi] = s.fmu.getReal(s.out_vrs)

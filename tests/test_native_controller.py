@@ -307,3 +307,37 @@ def test_a_step_past_the_largest_finite_time_is_refused(native_fmus):
             native.fmu.doStep(1e308, 1e308)
     finally:
         native.fmu.freeInstance()
+
+
+def _without_nmpc_outputs(source: Path, dest: Path) -> Path:
+    """A copy of a native controller.fmu whose model description lacks solve_time and nmpc_fallbacks (its last
+    two variables): a third party's LQ controller, say."""
+    import re
+
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            if info.filename == "modelDescription.xml":
+                text = data.decode()
+                for name in ("solve_time", "nmpc_fallbacks"):
+                    index = next(v.valueReference for v in read_model_description(str(source)).modelVariables
+                                 if v.name == name) + 1
+                    text = re.sub(rf'\s*<!-- index {index} -->\s*<ScalarVariable name="{name}".*?</ScalarVariable>',
+                                  "", text, flags=re.S)
+                    text = re.sub(rf'\s*<Unknown index="{index}"[^>]*/>', "", text)
+                data = text.encode()
+            zout.writestr(info, data)
+    return dest
+
+
+def test_a_controller_without_the_nmpc_outputs_runs_in_the_loop(native_fmus, system_ssp, tmp_path):
+    from orchestrator.master import run_ssp
+
+    foreign = _without_nmpc_outputs(native_fmus["controller"], tmp_path / "lq_controller.fmu")
+    names = {v.name for v in read_model_description(str(foreign)).modelVariables}
+    assert "solve_time" not in names and "beta" in names
+    run = run_ssp(str(system_ssp), replace={"controller": str(foreign)}, stop_time=5.0, progress=False)
+    reference = run_ssp(str(system_ssp), replace={"controller": str(native_fmus["controller"])}, stop_time=5.0,
+                        progress=False)
+    assert np.array_equal(run["altitude"], reference["altitude"])
+    assert not np.any(run["solve_time"]) and not np.any(run["nmpc_fallbacks"])  # recorded as 0
