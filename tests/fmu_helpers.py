@@ -105,7 +105,8 @@ def record_row(instances: dict, t: float) -> list:
     row = dict(zip(PLANT_OUTPUTS, instances["plant"].get(*PLANT_OUTPUTS)))
     names = ESTIMATE_NAMES + ("f_hat",)
     row.update(zip(names, instances["estimator"].get(*names)))
-    row["beta"], row["nu"] = instances["controller"].get("beta", "nu")
+    row["beta"], row["nu"], row["solve_time"], row["nmpc_fallbacks"] = instances["controller"].get(
+        "beta", "nu", "solve_time", "nmpc_fallbacks")
     return [t] + [row[name] for name in SIGNAL_NAMES]
 
 

@@ -77,7 +77,7 @@ def run_libcosim(fmus: dict, values: dict) -> dict:
 
 def _columns_by_component() -> dict:
     estimator = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat", "f_hat")
-    controller = ("beta", "nu")
+    controller = ("beta", "nu", "solve_time", "nmpc_fallbacks")
     plant = tuple(n for n in SIGNAL_NAMES if n not in estimator + controller)
     return {"plant": plant, "estimator": estimator, "controller": controller}
 
