@@ -287,14 +287,19 @@ def _scenario_parameters():
     return {name: values["plant"] for name, (_description, values) in load_scenarios().items()}
 
 
+#: Each floor kind, the saturation, the offset start, a collision, FW-LQG, the EKF and the halved coefficients:
+#: the native plant alone in the loop.  Every scenario with every component native: tests/test_native_system.py.
+PLANT_SCENARIOS = ("fig03", "fig07", "fig08", "fig09", "fig25", "fig29", "fig32", "fig33", "fw_line", "fw_sinusoid")
+
+
 @pytest.mark.slow
-def test_every_deterministic_scenario_with_the_native_plant_equals_pythonfmu(native_fmus, system_ssp, tmp_path):
+def test_deterministic_scenarios_with_the_native_plant_equal_pythonfmu(native_fmus, system_ssp, tmp_path):
     from orchestrator.master import ExtractedFmus
 
     extracted = ExtractedFmus(keep_loaded=True)
     worst = {}
     scenarios = _scenario_parameters()
-    deterministic = sorted(name for name, p in scenarios.items() if not _random_parts(p))
+    deterministic = sorted(name for name, p in scenarios.items() if not _random_parts(p) and name in PLANT_SCENARIOS)
     for name in deterministic:
         python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
         native, stop_c = rows_or_collision(system_ssp, name, {"plant": str(native_fmus["plant"])}, extracted,
@@ -306,7 +311,7 @@ def test_every_deterministic_scenario_with_the_native_plant_equals_pythonfmu(nat
         assert worst[name] < 1e-9, (name, worst[name])
         for column in python.columns:
             assert np.max(np.abs(python[column] - native[column])) < 1e-9, (name, column)
-    assert len(worst) >= 32, sorted(worst)
+    assert len(worst) == len(PLANT_SCENARIOS), sorted(worst)
     print("worst altitude difference per scenario:", worst)
 
 
