@@ -305,10 +305,20 @@ def make_specs(scenario: str, points: list[dict], stop_time: float, step: float,
 
 
 def summary_metrics(results: dict) -> dict:
-    """The scalar metrics of :func:`auv_cosim.metrics.run_metrics` for one run's results."""
+    """The scalar metrics of :func:`auv_cosim.metrics.run_metrics` for one run's results.
+
+    With the controller's NMPC columns (auv_cosim.closed_loop.SIGNALS) also ``nmpc_fallbacks`` (steps that
+    fell back to the LQ law) and ``solve_time_p99`` / ``solve_time_max`` (s, over the steps after t = 0).
+    """
     from auv_cosim.metrics import run_metrics
 
-    return {k: _scalar(v) for k, v in dict(run_metrics(results)).items() if _is_scalar(v)}
+    row = {k: _scalar(v) for k, v in dict(run_metrics(results)).items() if _is_scalar(v)}
+    if "nmpc_fallbacks" in results and "solve_time" in results and len(results["solve_time"]) > 1:
+        solve = np.asarray(results["solve_time"], dtype=float)[1:]
+        row["nmpc_fallbacks"] = float(results["nmpc_fallbacks"][-1])
+        row["solve_time_p99"] = float(np.percentile(solve, 99))
+        row["solve_time_max"] = float(np.max(solve))
+    return row
 
 
 def _is_scalar(v) -> bool:
