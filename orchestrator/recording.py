@@ -66,10 +66,15 @@ class RunSummary:
     def __init__(self, columns):
         self._error = columns.index("altitude_error")
         self._beta = columns.index("beta")
+        # the controller's NMPC columns, when recorded: the largest solve time and the fallbacks so far
+        self._solve = columns.index("solve_time") if "solve_time" in columns else None
+        self._fallbacks = columns.index("nmpc_fallbacks") if "nmpc_fallbacks" in columns else None
         self.rows = 0
         self.max_abs_altitude_error = 0.0
         self.final_altitude_error = math.nan
         self.max_abs_beta = 0.0
+        self.max_solve_time = 0.0  #: s, over the recorded rows (0: no NMPC)
+        self.nmpc_fallbacks = 0.0  #: at the last recorded row (a count so far)
         self._sum_squares = 0.0
 
     def add(self, row) -> None:
@@ -79,6 +84,10 @@ class RunSummary:
         self._sum_squares += e * e
         self.max_abs_altitude_error = max(self.max_abs_altitude_error, abs(e))
         self.max_abs_beta = max(self.max_abs_beta, abs(row[self._beta]))
+        if self._solve is not None:
+            self.max_solve_time = max(self.max_solve_time, row[self._solve])
+        if self._fallbacks is not None:
+            self.nmpc_fallbacks = row[self._fallbacks]
 
     @property
     def rms_altitude_error(self) -> float:
@@ -98,6 +107,10 @@ class RunSummary:
             summary.max_abs_altitude_error = float(np.max(np.abs(e)))
             summary.final_altitude_error = float(e[-1])
             summary.max_abs_beta = float(np.max(np.abs(beta)))
+            if summary._solve is not None:
+                summary.max_solve_time = float(np.max(rows[:, summary._solve]))
+            if summary._fallbacks is not None:
+                summary.nmpc_fallbacks = float(rows[-1, summary._fallbacks])
             summary._rms = float(np.sqrt(np.mean(np.square(e))))
         return summary
 

@@ -75,7 +75,9 @@ def summary_lines(result) -> list[str]:
         f"max |altitude error| {m.max_abs_altitude_error:.4f} m, RMS {m.rms_altitude_error:.4f} m, "
         f"final {m.final_altitude_error:+.4f} m",
         f"max |beta| {m.max_abs_beta:.4f} rad",
-    ]
+    ] + ([f"NMPC: {int(m.nmpc_fallbacks)} step(s) fell back to the LQ law; longest solve "
+          f"{1e3 * m.max_solve_time:.1f} ms (over the recorded rows)"]
+         if getattr(m, "max_solve_time", 0.0) > 0.0 else [])
 
 
 def run(args) -> int:
