@@ -190,3 +190,36 @@ def test_nmpc_controller_fmu_equals_the_in_process_run(packed_ssp):
     for column in ("beta", "altitude_error", "k_hat", "nu", "nmpc_fallbacks"):
         np.testing.assert_allclose(cosim[column], reference[column], rtol=0, atol=1e-9, err_msg=column)
     assert np.all(cosim["solve_time"][1:] > 0.0) and np.all(cosim["solve_time"][1:] < 10.0)
+
+
+def test_controller_fmu_reports_its_fallbacks(built_fmus):
+    """controller.fmu with kind = nmpc: outputs solve_time and nmpc_fallbacks; a fallback is logged as a warning."""
+    from fmu_helpers import FmuInstance
+
+    messages = []
+
+    def logger(_env, _name, status, _category, message):
+        messages.append((status, message.decode()))
+
+    fmu = FmuInstance(built_fmus["controller"], "controller", {"kind": "nmpc", "nmpc_time_limit": 1e-9},
+                      logger=logger)
+    try:
+        for k in range(3):
+            fmu.set(k_hat=-1.0, u=2.0)
+            fmu.fmu.doStep(k * 0.05, 0.05)
+        solve_time, fallbacks, beta = fmu.get("solve_time", "nmpc_fallbacks", "beta")
+        assert fallbacks == 3.0 and solve_time > 0.0
+        # the LQ law's K_k k = 0.18 (-1) rad, rate-limited to 1 rad/s over three steps
+        assert beta == pytest.approx(-3 * 0.05 * 1.0, rel=1e-12)
+        warnings = [m for status, m in messages if "fell back to the LQ law" in m]
+        assert len(warnings) == 1 and "time limit" in warnings[0]
+    finally:
+        fmu.close()
+
+
+def test_output_feedback_estimator_gets_the_propeller_bias():
+    from auv_cosim.linear_model import propeller_moment_bias
+
+    controller = make_controller({"output_feedback": 1, "estimator_mode": "full_ekf", "propeller_moment_model": 1})
+    np.testing.assert_allclose(controller.estimator.bias, propeller_moment_bias(VehicleParams(), 2.0), rtol=1e-15)
+    assert make_controller({"output_feedback": 1}).estimator.bias is None
