@@ -124,7 +124,7 @@ class Plant:
 
     def _initial_state(self) -> tuple:
         """Vehicle at x = 0, placed at altitude y_d + altitude_offset above the floor."""
-        from scipy.optimize import brentq
+        from .roots import brentq  # scipy's brentq, iterate for iterate, without importing scipy.optimize
 
         cfg = self.config
         target = cfg.y_d + cfg.altitude_offset

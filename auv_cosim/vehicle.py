@@ -486,7 +486,7 @@ def trim_propeller_rate(p: VehicleParams, u0: float) -> float:
     Solves ``C_xu u0^2 + X_w(beta=0) + X_p(nu, u0) = 0`` for nu > 0 with Brent's
     method; u0 = 2 m/s gives nu0 = 5.45 rev/s with the Appendix A values.
     """
-    from scipy.optimize import brentq
+    from .roots import brentq  # scipy's brentq, iterate for iterate, without importing scipy.optimize
 
     if not (math.isfinite(u0) and u0 > 0.0):
         raise ValueError(f"u0={u0!r} must be > 0 m/s")

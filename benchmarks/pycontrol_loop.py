@@ -71,3 +71,32 @@ def run(plant_values: dict, controller_values: dict, stop_time: float = 100.0, s
     y = np.asarray(response.outputs)[0]
     return {"wall_s": wall, "cpu_s": cpu, "build_s": started - build_started, "steps": n,
             "max_abs_altitude_error": float(np.max(np.abs(y))), "final_altitude_error": float(y[-1])}
+
+
+def main(argv=None) -> int:
+    """``python benchmarks/pycontrol_loop.py [SCENARIO]``: the script a python-control user runs for the
+    headline loop (fig07's vehicle, floor and design; default 100 s, 0.05 s output points), one summary line.
+    The ``cli`` part of run_benchmarks.py times this whole process against ``auv-cosim simulate``."""
+    import argparse
+
+    from auv_cosim.scenarios import load_scenario
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("scenario", nargs="?", default="fig07")
+    parser.add_argument("--stop-time", type=float, default=100.0)
+    parser.add_argument("--step", type=float, default=0.05)
+    args = parser.parse_args(argv)
+    _description, values = load_scenario(args.scenario)
+    r = run(values["plant"], values["controller"], args.stop_time, args.step)
+    print(f"{args.scenario} with python-control: {r['steps']} output steps, input_output_response "
+          f"{r['wall_s']:.2f} s, max |altitude error| {r['max_abs_altitude_error']:.4f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    import os
+    import sys
+
+    for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # as auv-cosim sets them
+        os.environ.setdefault(_variable, "1")
+    sys.exit(main())

@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import re
 import sys
 
 # One BLAS thread (unless the user chose otherwise): the library multiplies 5x5 matrices, where OpenBLAS's
@@ -24,17 +25,67 @@ from .errors import UserError  # noqa: E402
 COMMANDS = ("build", "simulate", "scenarios", "design", "info", "validate", "report", "regress", "sweep", "cluster")
 
 
+#: reStructuredText markup of the verbs' docstrings (their ``--help`` descriptions): ``code``, :role:`target`
+_LITERAL = re.compile(r"``([^`]+)``")
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def plain_text(text: str) -> str:
+    """``text`` without the docstrings' reStructuredText markup: ````x```` and ``:func:`x``` become ``x``,
+    a paragraph's closing ``::`` (a literal block follows) becomes ``:``."""
+    text = _ROLE.sub(r"\1", _LITERAL.sub(r"\1", text))
+    return re.sub(r"(\w)::$", r"\1:", text, flags=re.MULTILINE)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, as argparse does, but without the usage block
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         sys.exit(2)
 
+    def format_help(self):
+        return plain_text(super().format_help())
 
-def build_parser() -> argparse.ArgumentParser:
+    def format_usage(self):
+        return plain_text(super().format_usage())
+
+
+class _Version(argparse.Action):
+    """``--version``: the installed distribution's version, looked up only when asked for."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        sys.stdout.write(f"auv-cosim {version()}\n")
+        parser.exit(0)
+
+
+def version() -> str:
+    """The version of the installed ``auv-cosim`` distribution (``unknown`` when it is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version as distribution_version
+
+    try:
+        return distribution_version("auv-cosim")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def requested_command(argv: list[str]) -> str | None:
+    """The verb ``argv`` asks for (its first word that is not an option), if it is one of :data:`COMMANDS`."""
+    first = next((token for token in argv if not token.startswith("-")), None)
+    return first if first in COMMANDS else None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The CLI's parser.  With ``argv`` naming a verb, only that verb's module is imported and registered:
+    the others (``report`` imports numpy and the metrics) cost a run of ``simulate`` nothing.  Without one
+    (``--help``, a typo, no verb) every verb is registered, for the list of verbs and the error's choices."""
     parser = _Parser(prog="auv-cosim", description="AUV bottom-following co-simulation (FMI 2.0 / SSP)")
+    parser.add_argument("--version", action=_Version, help="print the version of auv-cosim and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMANDS:
+    chosen = requested_command(argv) if argv is not None else None
+    for name in (chosen,) if chosen else COMMANDS:
         try:
             module = importlib.import_module(f"orchestrator.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -57,7 +108,11 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, raise_terminated)  # unwind like Ctrl-C: temporary files go
     command = "auv-cosim"
     try:
-        parser = build_parser()  # imports every verb: a Ctrl-C here is an interrupt too
+        argv = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(argv)  # imports the verb's module: a Ctrl-C here is an interrupt too
+        if not argv:  # a bare ``auv-cosim``: the usage and the verbs, as fmpy does, exit 2
+            sys.stderr.write(parser.format_help())
+            return 2
         args = parser.parse_args(argv)
         command = f"auv-cosim {args.command}"
         with _numerics_quiet():

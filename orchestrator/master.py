@@ -40,7 +40,7 @@ import time
 from ctypes import byref
 from dataclasses import dataclass
 
-from auv_cosim.closed_loop import PLANT_SIGNALS, SIGNAL_NAMES
+from auv_cosim.signals import PLANT_SIGNALS, SIGNAL_NAMES
 
 from .errors import CollisionError, DivergenceError, UserError
 from .recording import CsvRecorder, MemoryRecorder
@@ -469,10 +469,13 @@ def remove_temporary_roots() -> None:
 class ExtractedFmus:
     """FMUs (and SSPs) unzipped once and reused by later runs of this process (a sweep's runs on one worker).
 
-    Keyed by (path, mtime, size): a rebuilt FMU is unzipped again.  Unzipping
-    the three FMUs was 0.13 s of a 0.5 s run; one directory per FMU also means
-    one loaded copy of its shared library instead of one per run.  The
-    directories live in one temporary directory removed at interpreter exit.
+    Keyed by the file's path, device, inode, size, modification and change
+    times: a rebuilt FMU or SSP is unzipped again.  Unzipping the three FMUs
+    was 0.13 s of a 0.5 s run; one directory per FMU also means one loaded
+    copy of its shared library instead of one per run.  The directories live
+    in one temporary directory removed at interpreter exit (and by the CLI
+    before it leaves).  :func:`run_ssp` uses :func:`shared_extracted_fmus`
+    unless given another one.
     """
 
     def __init__(self, root: str | None = None, keep_loaded: bool = False):
@@ -495,9 +498,13 @@ class ExtractedFmus:
         return self._extracted(path, "fmu", unzip, lambda entry: entry[1])
 
     def ssp(self, path: str) -> str:
-        """The SSD's directory of the SSP at ``path``, unzipped once (``path`` itself if it is a directory)."""
-        if os.path.isdir(path):
-            return path
+        """The SSD's directory of the SSP at ``path``, unzipped once (``path`` itself if it is a directory).
+
+        Checked as :func:`orchestrator.ssp_files.open_ssp` checks it: a missing file or a directory without
+        an SSD gets its message; the archive's members are checked when it is unzipped.
+        """
+        if os.path.isdir(path) or not os.path.lexists(path):
+            return open_ssp(path, "")  # a directory as it is, or open_ssp's message for a missing file
         return self._extracted(path, "ssp", open_ssp, lambda directory: directory)
 
     def _extracted(self, path: str, kind: str, unzip, directory_of):
@@ -505,7 +512,8 @@ class ExtractedFmus:
         from .archives import regular_file
 
         stat = os.stat(regular_file(path, kind.upper()))
-        key = (kind, os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
+        key = (kind, os.path.abspath(path), stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns,
+               stat.st_ctime_ns)
         entry = self._entries.get(key)
         if entry is None or not os.path.isdir(directory_of(entry)):
             if self._root is None or not os.path.isdir(self._root):
@@ -551,6 +559,23 @@ class ExtractedFmus:
             self._loaded.setdefault((fmu.unzipDirectory, fmu.instanceName), []).append(fmu)
         else:
             fmu.freeInstance()  # and the library
+
+
+_SHARED_EXTRACTED: list = []
+
+
+def shared_extracted_fmus() -> ExtractedFmus:
+    """The process's default :class:`ExtractedFmus`, libraries kept loaded (``keep_loaded``).
+
+    A repeated :func:`run_ssp` of the same SSP neither unzips nor reads a model
+    description nor loads a shared library again: a run of the native system
+    costs its stepping and the FMUs' initialisation (docs/benchmarks.md, part
+    ``cli``).  Pass ``extracted=ExtractedFmus()`` to :func:`run_ssp` for a run
+    that shares nothing.
+    """
+    if not _SHARED_EXTRACTED:
+        _SHARED_EXTRACTED.append(ExtractedFmus(keep_loaded=True))
+    return _SHARED_EXTRACTED[0]
 
 
 class FmuSystem:
@@ -1104,8 +1129,9 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
         memory (peak RSS independent of the run's length); the result then
         has no columns, only ``summary``.
     extracted : ExtractedFmus, optional
-        Reuse FMUs unzipped by earlier runs of this process (sweeps) instead
-        of unzipping them into the run's temporary directory.
+        Where the SSP and its FMUs are unzipped and their libraries kept
+        loaded; default :func:`shared_extracted_fmus`, so a later run of the
+        same (unchanged) SSP in this process reuses them.
     replace : dict, optional
         ``{component: FMU path}``: run these FMUs in place of the SSP's (e.g.
         the native ``build/native/controller.fmu``); variables are matched by
@@ -1132,12 +1158,13 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     started = time.perf_counter()
     if output_file is not None and not str(output_file).strip():
         raise UserError("output file '': give a file name (default build/results/{scenario}.csv)")
-    with tempfile.TemporaryDirectory(prefix="auv_cosim_") as workdir:
-        directory = open_ssp(ssp_path, os.path.join(workdir, "ssp"))
-        with reported_as(ssp_path, directory):
-            return _run_system(started, ssp_path, directory, workdir, scenario, start_values, stop_time, step_size,
-                               output_interval, output_file, monolithic, progress, keep_results, extracted,
-                               replace, max_kept_rows, other_outputs)
+    ssp_path = os.fspath(ssp_path)
+    extracted = shared_extracted_fmus() if extracted is None else extracted
+    directory = extracted.ssp(ssp_path)
+    with reported_as(ssp_path, directory):
+        return _run_system(started, ssp_path, directory, None, scenario, start_values, stop_time, step_size,
+                           output_interval, output_file, monolithic, progress, keep_results, extracted,
+                           replace, max_kept_rows, other_outputs)
 
 
 def _run_system(started, ssp_path, directory, workdir, scenario, start_values, stop_time, step_size,
@@ -1191,6 +1218,7 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
                 _cosimulate(fmus, settings, recorder, bar, interrupt)
             else:
                 _run_monolithic(rows, first, settings, recorder, bar, interrupt)
+            interrupt.check()  # a Ctrl-C after the last step is one too: the rows go to the .partial
             written = recorder.finish()
         except BaseException as exc:
             if not recorder.count:

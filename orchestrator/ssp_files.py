@@ -13,8 +13,11 @@ naming the file and what is wrong.
 
 from __future__ import annotations
 
+import collections
 import contextlib
+import functools
 import os
+import threading
 import zipfile
 from dataclasses import dataclass, field
 
@@ -72,7 +75,7 @@ class ParameterSet:
     name: str
     description: str
     path: str
-    parameters: list  #: of :class:`Parameter`, names as written in the file
+    parameters: tuple  #: of :class:`Parameter`, names as written in the file
 
 
 @dataclass
@@ -110,14 +113,26 @@ def _parse_xml(path: str, what: str):
     return archives.parse_xml(path, what)
 
 
+@functools.cache
+def _schema(schema_file: str):
+    """One of the SSP 1.0 schemas fmpy ships, compiled once per process (reading its XSD files took
+    longer than validating a file against it)."""
+    import fmpy  # the schemas' directory only: importing fmpy.ssp.ssd for it took 70 ms
+
+    return etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy.__file__), "ssp", "schema", schema_file))
+
+
+#: One validation at a time per schema object: lxml keeps the error log on the schema.
+_SCHEMA_LOCK = threading.Lock()
+
+
 def schema_problems(root, schema_file: str, path: str) -> list[str]:
     """Problems of an XML tree against one of the SSP 1.0 schemas fmpy ships (empty if valid)."""
-    import fmpy.ssp.ssd as fmpy_ssd
-
-    schema = etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy_ssd.__file__), "schema", schema_file))
-    if schema.validate(root):
-        return []
-    return [f"{path}:{e.line}: {e.message}" for e in schema.error_log]
+    schema = _schema(schema_file)
+    with _SCHEMA_LOCK:
+        if schema.validate(root):
+            return []
+        return [f"{path}:{e.line}: {e.message}" for e in schema.error_log]
 
 
 def _check_schema(root, schema_file: str, path: str, what: str) -> None:
@@ -125,6 +140,41 @@ def _check_schema(root, schema_file: str, path: str, what: str) -> None:
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise UserError(f"{what} fails the SSP 1.0 schema: {problems[0]}{more}")
+
+
+# ---------------------------------------------------------------------------- parsed-file cache
+
+#: Most files whose checked contents :func:`_checked` keeps (a few kB each; the scenario matrix is ~90 SSVs).
+CACHED_FILES = 1024
+_CHECKED: collections.OrderedDict = collections.OrderedDict()
+
+
+def file_version(path: str) -> tuple | None:
+    """What identifies one version of the file at ``path``: real path, device, inode, type, size,
+    modification and change times (a rewrite, a ``touch`` or a rename over it changes one of them);
+    None when it cannot be read."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return (os.path.realpath(path), st.st_dev, st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def _checked(path: str, kind: str, read):
+    """``read(path)``, remembered per :func:`file_version` of ``path`` (the process re-reads a file only
+    when it changed): the SSD and SSV files a run reads were parsed and schema-validated on every run,
+    0.1-0.3 s of a repeated run.  Only successful reads are kept, so a refused file is refused again."""
+    version = file_version(path)
+    key = (kind, version)
+    if version is not None and key in _CHECKED:
+        _CHECKED.move_to_end(key)
+        return _CHECKED[key]
+    value = read(path)
+    if version is not None and file_version(path) == version:  # not changed while it was read
+        _CHECKED[key] = value
+        while len(_CHECKED) > CACHED_FILES:
+            _CHECKED.popitem(last=False)
+    return value
 
 
 def _float_attribute(element, name: str, path: str):
@@ -154,11 +204,19 @@ def _parameters_of(set_element, origin: str) -> list:
 
 
 def read_parameter_set(path: str) -> ParameterSet:
-    """Read and schema-check one SSV file (fmpy's ``read_ssv`` reads the same subset)."""
+    """Read and schema-check one SSV file (fmpy's ``read_ssv`` reads the same subset).
+
+    Read once per version of the file in a process (:func:`_checked`); the result is shared: do not
+    change it.
+    """
+    return _checked(path, "ssv", _read_parameter_set)
+
+
+def _read_parameter_set(path: str) -> ParameterSet:
     root = _parse_xml(path, "SSV parameter set")
     _check_schema(root, SSV_SCHEMA, path, f"parameter set {path}")
     name = root.get("name") or os.path.splitext(os.path.basename(path))[0]
-    return ParameterSet(name, root.get("description", ""), path, _parameters_of(root, path))
+    return ParameterSet(name, root.get("description", ""), path, tuple(_parameters_of(root, path)))
 
 
 # ---------------------------------------------------------------------------- SSD
@@ -200,8 +258,7 @@ def read_ssd(directory: str) -> SystemDescription:
     FMUs are checked by the master (:func:`orchestrator.master.check_connections`).
     """
     path = os.path.join(directory, SSD_NAME)
-    root = _parse_xml(path, "system structure description")
-    _check_schema(root, SSD_SCHEMA, path, f"system structure description {path}")
+    root = _checked(path, "ssd", _read_checked_ssd)
     system = root.find("ssd:System", NS)
     if system.find("ssd:Elements/ssd:System", NS) is not None:
         raise UserError(f"{path}: nested systems are not supported (one flat root system)")
@@ -260,6 +317,13 @@ def read_ssd(directory: str) -> SystemDescription:
         raise UserError(f"{path}: DefaultExperiment startTime={start_time}: only 0 is supported")
     return SystemDescription(directory, root.get("name") or "", components, connections, bindings, sources,
                              default_set_name, start_time, stop_time, step_size, path)
+
+
+def _read_checked_ssd(path: str):
+    """The root of the SSD at ``path``, parsed and validated against the SSP 1.0 schema (read only)."""
+    root = _parse_xml(path, "system structure description")
+    _check_schema(root, SSD_SCHEMA, path, f"system structure description {path}")
+    return root
 
 
 # ---------------------------------------------------------------------------- SSP archive

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import auv_cosim
 import orchestrator
-from auv_cosim.closed_loop import SIGNALS
+from auv_cosim.signals import SIGNALS
 from orchestrator.errors import UserError
 
 COMPONENTS = ("plant", "estimator", "controller")

@@ -20,14 +20,43 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import sys
 import tempfile
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from auv_cosim.closed_loop import SIGNALS
-from orchestrator.system_fmu.system_parameters import effective_value, start_values, system_parameters
+
+def _import_library_interpreted() -> None:
+    """Import this FMU's own ``auv_cosim`` with its kernels left as Python (``AUV_COSIM_JIT=0``).
+
+    The system FMU's copy of the library only names the signals and
+    parameters and builds each component once to check its values
+    (:func:`orchestrator.system_fmu.inner_run.check_with_library`); the
+    component FMUs step their own compiled copies.  Compiled, this copy's
+    kernels were compiled anew by numba in every process (numba caches by the
+    source's path, and a host unzips the FMU to a new directory each time):
+    4-5 s of ``fmpy simulate build/system.ssp``.  The variable is restored at
+    once, so the component FMUs loaded later compile as usual.
+    """
+    if "auv_cosim" in sys.modules:  # the host's own copy (a test, the project's master): used as it is
+        return
+    previous = os.environ.get("AUV_COSIM_JIT")
+    os.environ["AUV_COSIM_JIT"] = "0"
+    try:
+        import auv_cosim.parameters  # noqa: F401 - decorates (or not) every kernel of the library
+    finally:
+        if previous is None:
+            del os.environ["AUV_COSIM_JIT"]
+        else:
+            os.environ["AUV_COSIM_JIT"] = previous
+
+
+_import_library_interpreted()
+
+from auv_cosim.signals import SIGNALS  # noqa: E402
+from orchestrator.system_fmu.system_parameters import effective_value, start_values, system_parameters  # noqa: E402
 
 # pythonfmu 0.7.0 re-executes this script at every fmi2Instantiate and then drops one reference to the
 # module dict it only borrowed; without one extra reference per execution the dict is freed twice at

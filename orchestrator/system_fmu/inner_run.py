@@ -13,7 +13,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 
-from auv_cosim.closed_loop import SIGNAL_NAMES
+from auv_cosim.signals import SIGNAL_NAMES
 
 
 def check_with_library(values: dict) -> None:
