@@ -18,8 +18,19 @@ SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 COMPONENTS = ("plant", "estimator", "controller")
 _TYPES = {"Real": float, "Integer": int, "Boolean": lambda s: int(s.strip().lower() in ("true", "1")), "String": str}
 
-#: Default directory of the scenario files (``<repo>/ssp/scenarios``).
-DEFAULT_DIRECTORY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "ssp", "scenarios")
+
+def _default_directory() -> str:
+    """``ssp/scenarios`` of the checkout; installed from a wheel, the copy the package ships
+    (``orchestrator/_shipped/ssp/scenarios``, see orchestrator/resources.py; a path only, this module
+    imports nothing of orchestrator: the FMUs bundle it alone)."""
+    parent = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    checkout = os.path.join(parent, "ssp", "scenarios")
+    shipped = os.path.join(parent, "orchestrator", "_shipped", "ssp", "scenarios")
+    return shipped if not os.path.isdir(checkout) and os.path.isdir(shipped) else checkout
+
+
+#: Default directory of the scenario files (``<repo>/ssp/scenarios``, or the installed package's copy).
+DEFAULT_DIRECTORY = _default_directory()
 
 
 #: Largest SSV file read (bytes): a parameter set is a few kB.

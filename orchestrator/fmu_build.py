@@ -30,8 +30,10 @@ from xml.etree import ElementTree as ET
 
 import auv_cosim
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-FMU_SOURCES = REPO_ROOT / "fmus"
+from orchestrator.resources import fmu_sources
+
+#: fmus/ of the checkout or of the installed package (orchestrator/resources.py)
+FMU_SOURCES = fmu_sources()
 ADAPTER_FILE = FMU_SOURCES / "common" / "auv_fmu_adapter.py"
 
 #: component -> script (module name unique across the FMUs)

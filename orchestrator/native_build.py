@@ -37,8 +37,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-COMMON_DIR = REPO_ROOT / "fmus" / "common" / "native"
+from .resources import fmu_sources
+
+#: fmus/ of the checkout or of the installed package (orchestrator/resources.py)
+FMU_SOURCES = fmu_sources()
+COMMON_DIR = FMU_SOURCES / "common" / "native"
 FMI_LAYER = {2: "fmi2Functions.c", 3: "fmi3Functions.c"}
 
 #: C99, every warning an error, no contraction of a*b+c into an FMA (the Python reference rounds each
@@ -82,7 +85,7 @@ DEFAULT_EXPERIMENT = (0.0, 100.0, 0.05)
 
 
 def own_dir(component: str) -> Path:
-    return REPO_ROOT / "fmus" / component / "native"
+    return FMU_SOURCES / component / "native"
 
 
 def native_components() -> tuple:

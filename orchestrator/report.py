@@ -38,10 +38,9 @@ from auv_cosim.atomic import write_atomically
 from auv_cosim.metrics import DEFAULT_BAND, METRIC_UNITS, run_metrics
 from auv_cosim.scenarios import DEFAULT_DIRECTORY, load_scenarios
 
-from .resources import reference_dir
+from .resources import build_dir, reference_dir
 
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEFAULT_OUTPUT = os.path.join(REPO_ROOT, "build", "report")
+DEFAULT_OUTPUT = str(build_dir() / "report")  # the checkout's build/report, or ./build/report when installed
 REFERENCE_DIRECTORY = str(reference_dir())  # tests/reference of the checkout (orchestrator/resources.py)
 
 #: Default run settings (CONTRIBUTING-HELPERS: not in the SSV files).
@@ -119,7 +118,7 @@ def variant_runs(scenarios: dict) -> dict:
 
 # ----------------------------------------------------------------------------------------------- running
 
-DEFAULT_SSP = os.path.join(REPO_ROOT, "build", "system.ssp")
+DEFAULT_SSP = str(build_dir() / "system.ssp")
 
 
 def simulate(values: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP,

@@ -43,9 +43,10 @@ HYDRO_COEFFICIENTS = ("C_xu", "C_zw", "C_zq", "C_mw", "C_mq")
 #: Version of the run-id recipe; bump when what determines a result changes.
 RUN_ID_VERSION = 1
 
-_REPO = Path(__file__).resolve().parent.parent
-DEFAULT_SCENARIO_DIR = _REPO / "ssp" / "scenarios"
-DEFAULT_SSP = _REPO / "build" / "system.ssp"
+from .resources import build_dir, scenario_dir  # noqa: E402 - the checkout's or the installed package's files
+
+DEFAULT_SCENARIO_DIR = scenario_dir()
+DEFAULT_SSP = build_dir() / "system.ssp"
 
 
 class SweepError(ValueError):

@@ -1,9 +1,9 @@
 """``auv-cosim build``: the component FMUs, their native C builds and ``system.ssp`` (an SSP that is also an FMU).
 
 Writes ``<output-dir>/fmus/{plant,estimator,controller}.fmu`` (pythonfmu),
-``<output-dir>/native/controller.fmu`` and ``controller_fmi3.fmu`` (C99, no
-Python: FMI 2.0 and FMI 3.0 co-simulation, sources inside; see
-docs/native_fmus.md; the estimator and, once ported, the plant likewise) and
+``<output-dir>/native/{plant,estimator,controller}.fmu`` and their
+``*_fmi3.fmu`` (C99, no Python: FMI 2.0 and FMI 3.0 co-simulation, sources
+inside; see docs/native_fmus.md) and
 ``<output-dir>/system.ssp``: ``SystemStructure.ssd``
 at the root, the FMUs and the scenario SSV files under ``resources/``, and at
 the same time an FMI 2.0 co-simulation FMU (``fmpy simulate build/system.ssp``
@@ -18,9 +18,11 @@ import sys
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SSD_SOURCE = REPO_ROOT / "ssp" / "SystemStructure.ssd"
-SCENARIO_SOURCES = REPO_ROOT / "ssp" / "scenarios"
+from ..resources import scenario_dir, ssd_source
+
+#: ssp/ of the checkout or of the installed package (orchestrator/resources.py)
+SSD_SOURCE = ssd_source()
+SCENARIO_SOURCES = scenario_dir()
 
 
 def register(subparsers) -> None:
