@@ -38,6 +38,7 @@ import numpy as np
 
 from ._jit import jit
 from .linear_model import LinearModel, heave_pitch_inertia
+from .step_cache import StepCache, same_step
 from .vehicle import VehicleParams, _wing_input_terms, _wing_kernel, _wing_kernel_dw
 
 ESTIMATOR_MODES = ("linear", "paper_ekf", "full_ekf")
@@ -84,8 +85,117 @@ class SampledFilter:
     S: float  #: steady-state innovation variance C P_prior C^T + R_d (m^2)
 
 
-def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) -> SampledFilter:
-    """Discrete-time equivalent of the continuous filter design (Q_o, R_o) at step ``h`` (s)."""
+@jit
+def doubling_dare(a: np.ndarray, g: np.ndarray, q: np.ndarray, tolerance: float, max_iterations: int) -> tuple:
+    """X = a^T X a - a^T X b (r + b^T X b)^{-1} b^T X a + q with g = b r^{-1} b^T, by structure-preserving
+    doubling (Chu, Fan, Lin 2005); ``(X, iterations)``, iterations -1 without convergence.
+
+    a_{k+1} = a_k W^{-1} a_k, g_{k+1} = g_k + a_k W^{-1} g_k a_k^T, h_{k+1} = h_k + a_k^T h_k W^{-1} a_k with
+    W = I + g_k h_k, from (a, g, q); h_k -> X quadratically (12-25 iterations for these filters).  Loops,
+    not numpy's products: small matrices, no BLAS call (and no BLAS thread pool) on the way.
+    """
+    n = a.shape[0]
+    a = a.copy()
+    g = g.copy()
+    x = q.copy()
+    w = np.empty((n, n))
+    v = np.empty((n, 2 * n))
+    t = np.empty((n, n))
+    for iteration in range(max_iterations):
+        for i in range(n):
+            for j in range(n):
+                acc = 1.0 if i == j else 0.0
+                for k in range(n):
+                    acc += g[i, k] * x[k, j]
+                w[i, j] = acc
+                v[i, j] = a[i, j]
+                v[i, n + j] = g[i, j]
+        # v <- W^{-1} [a, g]: Gaussian elimination with partial pivoting
+        for col in range(n):
+            pivot = col
+            for r in range(col + 1, n):
+                if abs(w[r, col]) > abs(w[pivot, col]):
+                    pivot = r
+            if w[pivot, col] == 0.0:
+                return x, -1
+            if pivot != col:
+                for j in range(n):
+                    w[col, j], w[pivot, j] = w[pivot, j], w[col, j]
+                for j in range(2 * n):
+                    v[col, j], v[pivot, j] = v[pivot, j], v[col, j]
+            for r in range(col + 1, n):
+                f = w[r, col] / w[col, col]
+                if f != 0.0:
+                    for j in range(col, n):
+                        w[r, j] -= f * w[col, j]
+                    for j in range(2 * n):
+                        v[r, j] -= f * v[col, j]
+        for col in range(n - 1, -1, -1):
+            for j in range(2 * n):
+                acc = v[col, j]
+                for k in range(col + 1, n):
+                    acc -= w[col, k] * v[k, j]
+                v[col, j] = acc / w[col, col]
+        # x_new = x + a^T x v1 (t = x v1 first); change measured against the largest entry
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += x[i, k] * v[k, j]
+                t[i, j] = acc
+        change, size = 0.0, 0.0
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += a[k, i] * t[k, j]
+                if abs(acc) > change:
+                    change = abs(acc)
+                x[i, j] += acc
+                if abs(x[i, j]) > size:
+                    size = abs(x[i, j])
+        # g_new = g + a v2 a^T (t = a v2 first), a_new = a v1
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += a[i, k] * v[k, n + j]
+                t[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += t[i, k] * a[j, k]
+                g[i, j] += acc
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += a[i, k] * v[k, j]
+                t[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                a[i, j] = t[i, j]
+        if not (change < math.inf and size < math.inf):  # Inf or NaN: diverging, no solution this way
+            return x, -1
+        if change <= tolerance * size:
+            return x, iteration + 1
+    return x, -1
+
+
+#: Doubling stops when an iteration changes X by at most this, relative to its largest entry.
+DOUBLING_TOLERANCE, DOUBLING_ITERATIONS = 1e-15, 64
+
+
+def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float, doubling: bool = False) -> SampledFilter:
+    """Discrete-time equivalent of the continuous filter design (Q_o, R_o) at step ``h`` (s).
+
+    The steady-state prediction covariance solves the discrete Riccati equation with scipy's
+    ``solve_discrete_are`` (the QZ method), or with ``doubling`` by :func:`doubling_dare`: the same
+    solution to 1e-12 relative (its residual is as small), 10-20 times cheaper (no QZ, no BLAS),
+    for the steps after the first of a jittered clock (see :class:`StateEstimator`).  Raises
+    ``ValueError`` naming the step when the equation has no solution there.
+    """
     if not (math.isfinite(h) and h > 0.0):
         raise ValueError(f"communication step h={h!r} must be > 0 s")
     import scipy.linalg  # see van_loan_discretisation
@@ -94,8 +204,22 @@ def sampled_filter(model: LinearModel, Q_o: np.ndarray, R_o: float, h: float) ->
     gamma = zoh_input_matrix(model.A, model.B, h)
     r_d = R_o / h
     C = model.C
-    p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
+    p_prior, iterations = None, -1
+    if doubling:
+        g = (C.T @ C) / r_d
+        p_prior, iterations = doubling_dare(np.ascontiguousarray(phi.T), g, q_d, DOUBLING_TOLERANCE,
+                                            DOUBLING_ITERATIONS)
+        p_prior = 0.5 * (p_prior + p_prior.T)
+    if iterations < 0:  # scipy's, or what doubling did not solve
+        try:
+            p_prior = scipy.linalg.solve_discrete_are(phi.T, C.T, q_d, np.array([[r_d]]))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"no sampled Kalman filter for the communication step h={h:g} s: its discrete Riccati "
+                             f"equation has no solution ({exc}); a shorter step may have one") from None
     s = float((C @ p_prior @ C.T)[0, 0]) + r_d
+    if not (math.isfinite(s) and s > 0.0 and np.all(np.isfinite(p_prior))):
+        raise ValueError(f"no sampled Kalman filter for the communication step h={h:g} s: the innovation variance "
+                         f"S={s:g} m^2 is not > 0; a shorter step may have one")
     L = (p_prior @ C.T).ravel() / s
     return SampledFilter(h=h, Phi=phi, Gamma=gamma.ravel(), Q_d=q_d, R_d=r_d, L=L, P_prior=p_prior, S=s)
 
@@ -391,8 +515,14 @@ class StateEstimator:
         self.max_consecutive_rejections = int(gating.max_consecutive_rejections)
         self.bias = None if bias is None else np.array(bias, dtype=float).reshape(5)
         self.nonlinear = NonlinearEstimatorModel(vehicle, model, self.bias)
-        self._filters: dict[float, SampledFilter] = {}
-        self._bias_steps: dict[float, np.ndarray] = {}  #: linear mode: int_0^h e^{A s} ds b per step
+        #: the sampled filter and (linear mode with a bias) int_0^h e^{A s} ds b, per step: a few kept (a rig's
+        #: jittered clock asks for a new step every time; an unbounded cache grew by one design per step)
+        #: s, the first step this estimator ran: its filter is scipy's (as a fixed-step run has always had it);
+        #: the other steps' (a jittered clock) are solved by doubling, 10-20 times cheaper.  Part of the state,
+        #: so that a restored state gets the same filters bit for bit.
+        self.nominal_step = math.nan
+        self._filters = StepCache(self._design_filter)
+        self._bias_steps = StepCache(lambda h: zoh_input_matrix(self.model.A, self.bias.reshape(5, 1), h).ravel())
         self.x_hat = np.zeros(5)
         self._prior = np.empty(5)
         self.P: np.ndarray | None = None
@@ -405,27 +535,19 @@ class StateEstimator:
         # (None: the steady state of the sampled filter holds).
         self._p_missed: np.ndarray | None = None
 
-    _last_filter: tuple = (None, None)  #: (h, filter) of the last call: a master keeps its step
-
     def filter_for(self, h: float) -> SampledFilter:
-        """The sampled filter for step ``h``, computed once per distinct step."""
-        last_h, last = self._last_filter
-        if h == last_h:
-            return last
-        key = round(h, 12)
-        filt = self._filters.get(key)
-        if filt is None:
-            filt = self._filters[key] = sampled_filter(self.model, self.Q_o, self.R_o, h)
-        self._last_filter = (h, filt)
-        return filt
+        """The sampled filter for step ``h``, computed for a new step and kept for the few used last."""
+        if self.nominal_step != self.nominal_step:  # NaN: the first step is the nominal one
+            self.nominal_step = float(h)
+        return self._filters(h)
+
+    def _design_filter(self, h: float) -> SampledFilter:
+        doubling = round(h, 12) != round(self.nominal_step, 12)
+        return sampled_filter(self.model, self.Q_o, self.R_o, h, doubling=doubling)
 
     def _bias_step(self, h: float) -> np.ndarray:
         """The zero-order-hold effect of the constant bias b over ``h``: int_0^h e^{A s} ds b."""
-        key = round(h, 12)
-        step = self._bias_steps.get(key)
-        if step is None:
-            step = self._bias_steps[key] = zoh_input_matrix(self.model.A, self.bias.reshape(5, 1), h).ravel()
-        return step
+        return self._bias_steps(h)
 
     def step(self, h: float, beta: float, y: float, valid: bool = True) -> np.ndarray:
         """Advance one step: predict over ``h`` with ``beta`` held, update with ``y`` at the end.
@@ -513,11 +635,22 @@ class StateEstimator:
         """Copy of the whole hidden state (for fmi2GetFMUstate)."""
         return (self.x_hat.copy(), None if self.P is None else self.P.copy(), self.innovation,
                 self.normalised_innovation, self.rejected_count, self.invalid_count, self.consecutive_rejections,
-                None if self._p_missed is None else self._p_missed.copy())
+                None if self._p_missed is None else self._p_missed.copy(), self.nominal_step)
 
     def set_state(self, state: tuple) -> None:
-        (x_hat, P, self.innovation, self.normalised_innovation, self.rejected_count, self.invalid_count,
-         self.consecutive_rejections, p_missed) = state
-        self.x_hat = x_hat.copy()
-        self.P = None if P is None else P.copy()
-        self._p_missed = None if p_missed is None else p_missed.copy()
+        """Restore :meth:`get_state`'s tuple (its first eight items alone keep the nominal step);
+        ``ValueError`` for arrays of the wrong shape (a host's bytes)."""
+        (x_hat, P, innovation, normalised_innovation, rejected_count, invalid_count, consecutive_rejections,
+         p_missed, *nominal) = state
+        n = len(self.x_hat)
+        if np.shape(x_hat) != (n,) or any(m is not None and np.shape(m) != (n, n) for m in (P, p_missed)):
+            raise ValueError(f"estimator state: x_hat must have {n} values and its covariances be {n} x {n}")
+        (self.innovation, self.normalised_innovation, self.rejected_count, self.invalid_count,
+         self.consecutive_rejections) = (innovation, normalised_innovation, rejected_count, invalid_count,
+                                         consecutive_rejections)
+        self.x_hat = np.array(x_hat, dtype=float)
+        self.P = None if P is None else np.array(P, dtype=float)
+        self._p_missed = None if p_missed is None else np.array(p_missed, dtype=float)
+        if nominal and not same_step(nominal[0], self.nominal_step):
+            self.nominal_step = float(nominal[0])
+            self._filters = StepCache(self._design_filter)  # its entries were designed for another nominal step

@@ -32,6 +32,7 @@ import numpy as np
 
 from .estimation import SampledFilter, sampled_filter, zoh_input_matrix
 from .linear_model import LinearModel
+from .step_cache import StepCache, same_step
 from .lqg import DesignParams, LoopMargins, closed_loop_poles, controller_model, lqg_ltr_gains, loop_margins
 from .vehicle import VehicleParams
 
@@ -269,24 +270,27 @@ class FwLqgController:
         self._b3 = f3.B
         self._c3 = f3.C.ravel()
         self._d3 = float(f3.D[0, 0])
-        self._steps: dict[float, tuple[SampledFilter, np.ndarray, np.ndarray]] = {}
+        #: (sampled filter, Phi3, Gamma3) per step, a few kept (see auv_cosim.step_cache); the first step's
+        #: filter is scipy's, the others solved by doubling (as StateEstimator.nominal_step)
+        self.nominal_step = math.nan
+        self._steps = StepCache(self._discretise)
         self.x_hat = np.zeros(design.A_bar.shape[0])
         self.x3 = np.zeros(self._a3.shape[0])
         self.u_bar = 0.0
         self.innovation = 0.0
 
     def discretisation(self, h: float) -> tuple[SampledFilter, np.ndarray, np.ndarray]:
-        """(sampled filter, Phi3, Gamma3) for step ``h`` (s), computed once per distinct step."""
-        key = round(h, 12)
-        cached = self._steps.get(key)
-        if cached is None:
-            filt = sampled_filter(self._model, self.design.Q_o, self.design.R_o, h)
-            import scipy.linalg
+        """(sampled filter, Phi3, Gamma3) for step ``h`` (s), computed for a new step, the last few kept."""
+        if self.nominal_step != self.nominal_step:  # NaN: the first step is the nominal one
+            self.nominal_step = float(h)
+        return self._steps(h)
 
-            phi3 = scipy.linalg.expm(self._a3 * h)
-            gamma3 = zoh_input_matrix(self._a3, self._b3, h).ravel()
-            cached = self._steps[key] = (filt, phi3, gamma3)
-        return cached
+    def _discretise(self, h: float) -> tuple[SampledFilter, np.ndarray, np.ndarray]:
+        import scipy.linalg
+
+        doubling = round(h, 12) != round(self.nominal_step, 12)
+        filt = sampled_filter(self._model, self.design.Q_o, self.design.R_o, h, doubling=doubling)
+        return filt, scipy.linalg.expm(self._a3 * h), zoh_input_matrix(self._a3, self._b3, h).ravel()
 
     def step(self, h: float, y: float, valid: bool = True) -> float:
         """Advance one step of ``h`` (s) with the newest measured deviation ``y`` (m); beta (rad, unsaturated).
@@ -311,11 +315,17 @@ class FwLqgController:
 
     def get_state(self) -> tuple:
         """Copy of the whole hidden state (for fmi2GetFMUstate)."""
-        return (self.x_hat.copy(), self.x3.copy(), self.u_bar, self.innovation)
+        return (self.x_hat.copy(), self.x3.copy(), self.u_bar, self.innovation, self.nominal_step)
 
     def set_state(self, state: tuple) -> None:
-        x_hat, x3, u_bar, innovation = state
+        """Restore :meth:`get_state`'s tuple (its first four items alone keep the nominal step)."""
+        x_hat, x3, u_bar, innovation, *nominal = state
+        if np.shape(x_hat) != self.x_hat.shape or np.shape(x3) != self.x3.shape:
+            raise ValueError(f"FW-LQG state: x_bar_hat must have {len(self.x_hat)} values and x3 {len(self.x3)}")
         self.x_hat = np.array(x_hat, dtype=float)
         self.x3 = np.array(x3, dtype=float)
         self.u_bar = float(u_bar)
         self.innovation = float(innovation)
+        if nominal and not same_step(nominal[0], self.nominal_step):
+            self.nominal_step = float(nominal[0])
+            self._steps = StepCache(self._discretise)  # its entries were designed for another nominal step

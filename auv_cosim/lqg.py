@@ -9,7 +9,7 @@ Q_o = B B^T + G G^T, R_o = kappa.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -188,8 +188,15 @@ def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | 
     """
     vehicle = vehicle or VehicleParams()
     params = params or DesignParams()
-    model = controller_model(vehicle, params)
-    K, M, P, S, Q_o = lqg_ltr_gains(model.A, model.B, model.G, model.C, params.R_c, params.R_o)
+    try:
+        model = controller_model(vehicle, params)
+        K, M, P, S, Q_o = lqg_ltr_gains(model.A, model.B, model.G, model.C, params.R_c, params.R_o)
+    except ValueError as exc:  # numpy's LinAlgError too: a solver's words alone name no parameter
+        message = str(exc)
+        if message.startswith("design parameter"):
+            raise
+        values = ", ".join(f"{f.name}={getattr(params, f.name):g}" for f in fields(params))
+        raise ValueError(f"{message} (design parameters {values})") from None
     return LqgDesign(model=model, params=params, K=K, M=M, P=P, S=S, Q_o=Q_o, R_o=params.R_o)
 
 

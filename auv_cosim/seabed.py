@@ -240,7 +240,7 @@ def read_floor_csv(path: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """
     if not path:
         raise ValueError("seabed kind 'csv' needs csv_path, a file of x,z floor points")
-    if not os.path.isfile(path):
+    if not os.path.isfile(path):  # nor a FIFO or a device, which would block the reader or never end
         raise ValueError(f"seabed csv file {path!r} does not exist")
     xs: list[float] = []
     zs: list[float] = []

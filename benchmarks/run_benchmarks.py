@@ -192,10 +192,12 @@ def wrap_fmpy(timers: Timers, full: bool = False):
 
 def wrap_python_do_step(timers: Timers):
     """Time the slaves' Python ``do_step`` (pythonfmu calls it from C++), once the adapter is loaded."""
-    adapter = sys.modules.get("auv_fmu_adapter")
-    if adapter is None:
+    # the FMUs' adapter module is named after a digest of its build's code (auv_fmu_adapter_<digest>)
+    adapters = [m for name, m in sys.modules.items() if name.startswith("auv_fmu_adapter_") and hasattr(m, "ComponentSlave")]
+    if not adapters:
         return False
-    timers.wrap(adapter.ComponentSlave, "do_step", "python_do_step")
+    for adapter in adapters:
+        timers.wrap(adapter.ComponentSlave, "do_step", "python_do_step")
     return True
 
 

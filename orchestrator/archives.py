@@ -222,7 +222,10 @@ def read_fmu(path: str, directory: str):
     description = os.path.join(directory, "modelDescription.xml")
     if not os.path.isfile(description):
         raise UserError(f"{path}: not an FMU: the archive has no modelDescription.xml at its root")
-    parse_xml(description, "FMU model description")
+    try:
+        parse_xml(description, "FMU model description")
+    except UserError as exc:  # named after the user's FMU, not the unzipped copy
+        raise UserError(str(exc).replace(os.path.normpath(directory), os.path.normpath(path))) from None
     try:
         return read_model_description(directory, validate=False)
     except Exception as exc:  # fmpy raises plain exceptions for broken model descriptions

@@ -290,6 +290,7 @@ class CsvRecorder:
             return
         data = "".join(self._pending).encode("utf-8")
         rows, last_time = self._pending_rows, self._pending_last_time
+        header = self._on_disk == 0  # the first chunk starts with the header line
         self._pending, self._pending_bytes, self._pending_rows = [], 0, 0
         view = memoryview(data)
         written = 0
@@ -300,16 +301,28 @@ class CsvRecorder:
                     raise OSError(28, os.strerror(28))
                 written += n
         except OSError as exc:
-            try:
-                os.ftruncate(self._fd, self._on_disk)
-                os.lseek(self._fd, self._on_disk, os.SEEK_SET)
-            except OSError:
-                pass
+            self._keep_whole_rows(data[:written], header)
             raise UserError(f"cannot write the output file {self.path}: {exc.strerror or exc}") from None
         self._on_disk += written
         if rows:
             self.saved_rows += rows
             self.saved_last_time = last_time
+
+    def _keep_whole_rows(self, written: bytes, header: bool) -> None:
+        """After a write that stopped part way: cut the file after the last whole line that reached it."""
+        whole = written[:written.rfind(b"\n") + 1]
+        lines = whole.splitlines()
+        if header and lines:
+            lines = lines[1:]
+        try:
+            os.ftruncate(self._fd, self._on_disk + len(whole))
+            os.lseek(self._fd, self._on_disk + len(whole), os.SEEK_SET)
+        except OSError:
+            return
+        self._on_disk += len(whole)
+        if lines:
+            self.saved_rows += len(lines)
+            self.saved_last_time = float(lines[-1].split(b",", 1)[0])
 
     def _close(self) -> None:
         if self._fd is not None:

@@ -343,8 +343,12 @@ def simulate(spec: RunSpec) -> dict:
     # scenario cannot leak into a run of another base scenario: the FMUs get
     # exactly the values the monolithic run builds its components from.
     start_values = [(f"{c}.{p}", v) for c in COMPONENTS for p, v in coerce(c, values[c]).items()]
-    result = run_ssp(_extracted_fmus().ssp(spec.ssp_path), start_values=start_values, stop_time=spec.stop_time,
-                     step_size=spec.step, progress=False, extracted=_extracted_fmus())
+    from .ssp_files import reported_as
+
+    directory = _extracted_fmus().ssp(spec.ssp_path)
+    with reported_as(spec.ssp_path, directory):  # a failed row names the user's SSP, not the unzipped copy
+        result = run_ssp(directory, start_values=start_values, stop_time=spec.stop_time, step_size=spec.step,
+                         progress=False, extracted=_extracted_fmus())
     return {name: np.asarray(column) for name, column in result.items()}
 
 
@@ -484,17 +488,8 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
 
     timing = {}
     try:
-        if not todo:
-            pass
-        elif serial:
-            warm_up(todo[0])
-            with long_lived_objects_frozen():
-                timing["execute_started"] = time.perf_counter()
-                for spec in todo:
-                    record(run_one(spec))
-                timing["execute_ended"] = time.perf_counter()
-        else:
-            _run_on_dask(todo, record, workers, scheduler, timing, start_method, runs_per_task)
+        with _temporary_root():
+            _execute(todo, record, serial, workers, scheduler, timing, start_method, runs_per_task)
     finally:
         table.flush()
         bar.close()
@@ -505,6 +500,43 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
     counts["startup_s"], counts["execute_s"] = execute_started - started, execute_ended - execute_started
     counts["shutdown_s"] = ended - execute_ended
     return counts
+
+
+def _execute(todo, record, serial, workers, scheduler, timing, start_method, runs_per_task) -> None:
+    """The runs of :func:`run_sweep`: in this process (``serial``) or on Dask."""
+    if not todo:
+        return
+    if serial:
+        warm_up(todo[0])
+        with long_lived_objects_frozen():
+            timing["execute_started"] = time.perf_counter()
+            for spec in todo:
+                record(run_one(spec))
+            timing["execute_ended"] = time.perf_counter()
+    else:
+        _run_on_dask(todo, record, workers, scheduler, timing, start_method, runs_per_task)
+
+
+@contextlib.contextmanager
+def _temporary_root():
+    """Inside, the FMUs that this process and its Dask workers unzip go below one temporary directory,
+    removed at the end: a worker leaves through ``os._exit`` (no ``atexit``), and a sweep left 5 MB of
+    unzipped FMUs per worker in ``$TMPDIR``.  A root set by the caller is kept as it is."""
+    import shutil
+    import tempfile
+
+    from .master import TEMPORARY_ROOT_VARIABLE
+
+    if os.environ.get(TEMPORARY_ROOT_VARIABLE):
+        yield
+        return
+    root = tempfile.mkdtemp(prefix="auv_cosim_sweep_")
+    os.environ[TEMPORARY_ROOT_VARIABLE] = root
+    try:
+        yield
+    finally:
+        os.environ.pop(TEMPORARY_ROOT_VARIABLE, None)
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def warm_up(spec: RunSpec) -> None:
@@ -614,8 +646,14 @@ def local_cluster(workers: int | None = None, start_method: str | None = None, w
     if start_method == "fork" and warm is not None:
         warm_up(warm)  # here, once: the forked workers inherit the imports, the FMUs and the kernels
     frozen = long_lived_objects_frozen() if start_method == "fork" else contextlib.nullcontext()
-    # On while the cluster lives: a nanny reads the settings again when it restarts a worker.
-    with frozen, dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER}):
+    # On while the cluster lives: a nanny reads the settings again when it restarts a worker.  The workers'
+    # scratch space goes below the sweep's temporary root (removed at its end), not into $TMPDIR for good.
+    from .master import TEMPORARY_ROOT_VARIABLE
+
+    scratch = {"temporary-directory": os.environ[TEMPORARY_ROOT_VARIABLE]} if os.environ.get(
+        TEMPORARY_ROOT_VARIABLE) else {}
+    with frozen, dask.config.set({"distributed.worker.multiprocessing-method": start_method, **QUIET_CLUSTER,
+                                  **scratch}):
         # CRITICAL: the workers' heartbeat complaints while the cluster shuts down are noise; a
         # failing run is reported through its row, not the log.
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
