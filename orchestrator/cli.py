@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         args = parser.parse_args(argv)
         command = f"auv-cosim {args.command}"
-        with _numerics_quiet():
+        with _warnings_as_lines(command):
             result = args.func(args)
     except UserError as exc:
         sys.stderr.write(f"{command}: error: {exc}\n")
@@ -136,14 +136,28 @@ def main(argv: list[str] | None = None) -> int:
 
 
 @contextlib.contextmanager
-def _numerics_quiet():
-    """numpy's RuntimeWarnings (overflow, invalid value) off while a verb runs: an overflow on the way to a
-    refused value is reported once, by the check that refuses it, as one line naming the parameter.
-    A warnings filter, not ``numpy.errstate``: numpy need not be imported to start the CLI."""
+def _warnings_as_lines(command: str):
+    """While a verb runs: numpy's RuntimeWarnings (overflow, invalid value) off, so an overflow on the way to
+    a refused value is reported once, by the check that refuses it, as one line naming the parameter; and a
+    :class:`~orchestrator.errors.ParameterWarning` (the components disagree on u0) as one line
+    ``<command>: warning: ...`` on stderr, each time it is issued.  A warnings filter, not
+    ``numpy.errstate``: numpy need not be imported to start the CLI."""
     import warnings
+
+    from .errors import ParameterWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("always", ParameterWarning)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, ParameterWarning):
+                sys.stderr.write(f"{command}: warning: {message}\n")
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
         yield
 
 

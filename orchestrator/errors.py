@@ -36,3 +36,10 @@ def raise_terminated(_signum, _frame):
 def interrupt_exit_code(exc: BaseException) -> int:
     """The exit status of an interrupt: 128 + the signal number (130 for Ctrl-C, 143 for SIGTERM)."""
     return 128 + getattr(exc, "signal_number", 2)
+
+
+class ParameterWarning(UserWarning):
+    """A run whose parameters are allowed but probably not meant (the components disagree on u0).
+
+    The CLI prints it as one line (``auv-cosim simulate: warning: ...``); the run goes on.
+    """

@@ -44,7 +44,7 @@ from auv_cosim.signals import PLANT_SIGNALS, SIGNAL_NAMES
 
 from .errors import CollisionError, DivergenceError, UserError
 from .recording import CsvRecorder, MemoryRecorder
-from .ssp_files import FMI_TYPE_OF, Parameter, open_ssp, read_ssd, reported_as, scenarios_in
+from .ssp_files import FMI_TYPE_OF, Parameter, find_scenario, open_ssp, read_ssd, reported_as, scenarios_in
 
 #: Where each recorded column comes from: ``column -> (component, FMU variable)``.  The one place of this map.
 SIGNAL_SOURCES = {
@@ -89,6 +89,57 @@ class RunResult(dict):
     #: co-simulation: {"stepper": "c" or "python", "fmi2SetReal"/"fmi2DoStep"/"fmi2GetReal": wall time (s) inside
     #: those calls over the stepping loop (measured by the C step; 0.0 with the Python step)}
     fmi_time_s: dict | None = None
+    #: one-line warnings about the run's parameters (also issued as :class:`orchestrator.errors.ParameterWarning`)
+    warnings: list = []
+    #: s: reading the SSP, loading and initialising the FMUs (or building the components), before the first step
+    load_time_s: float = 0.0
+    #: s: the stepping loop with its recording, from the first step to the last row written
+    step_time_s: float = 0.0
+    description: str | None = None  #: the scenario's caption (its SSV's description), when it has one
+    beta_max: float | None = None  #: rad, the controller's wing-angle limit in this run, when it has one
+
+    def to_pandas(self):
+        """The recorded rows as a ``pandas.DataFrame``: index ``time`` (s), one column per signal of
+        :data:`auv_cosim.signals.SIGNALS` in SI units (``attrs["units"]`` names them).
+
+        Raises ``ValueError`` for a run that kept no rows (``keep_results=False``).
+        """
+        import pandas as pd
+
+        from auv_cosim.signals import SIGNALS
+
+        if "time" not in self:
+            raise ValueError("this run kept no rows (keep_results=False): its results are in its output file")
+        frame = pd.DataFrame({name: self[name] for name in SIGNAL_NAMES},
+                             index=pd.Index(self["time"], name="time"))
+        frame.attrs["units"] = {"time": "s", **{name: unit for name, unit, _d in SIGNALS}}
+        frame.attrs["scenario"] = self.scenario
+        return frame
+
+    def plot(self, path: str | None = None):
+        """The run's eight charts (:func:`orchestrator.plotting.run_figure`) as a matplotlib ``Figure``,
+        titled with the scenario's caption; a notebook cell ending with it shows it.  With ``path`` (.png,
+        .pdf, .svg) also written there."""
+        from .plotting import plot_run, run_figure
+
+        name = self.scenario or "default"
+        title = f"{name}: {self.description}" if self.description else name
+        if path is not None:
+            plot_run(self, path, _wrapped(title), beta_max=self.beta_max)
+        return run_figure(self, _wrapped(title), beta_max=self.beta_max)
+
+    def metrics(self) -> dict:
+        """The run's metrics (:func:`auv_cosim.metrics.run_metrics`: max and RMS altitude error,
+        convergence time, beta statistics, ...)."""
+        from auv_cosim.metrics import run_metrics
+
+        return dict(run_metrics(self))
+
+
+def _wrapped(title: str) -> str:
+    import textwrap
+
+    return textwrap.fill(title, 120)
 
 
 #: Most communication steps a run may have: at 30 us a step (the co-simulation) about 8 hours.  Beyond it
@@ -162,7 +213,8 @@ def parameter_list(system, scenarios: dict, scenario: str | None, start_values) 
     """The parameters to apply, in order (later ones win), and the scenario's name.
 
     ``start_values`` is a mapping or a sequence of ``(name, value)`` pairs with
-    names ``<component>.<parameter>``.
+    names ``<component>.<parameter>``, or a bare ``<parameter>`` (``u0``,
+    ``R_c``), which :func:`typed_values` applies to every component that has it.
     """
     if scenario is None:
         name, params = system.default_set_name, list(system.bindings)
@@ -176,10 +228,59 @@ def parameter_list(system, scenarios: dict, scenario: str | None, start_values) 
     components = [c.name for c in system.components]
     for p in params:
         component, dot, rest = p.name.partition(".")
+        if not dot and p.origin == "--start-values" and p.name:
+            continue  # a bare name: every component that has it (typed_values)
         if not dot or component not in components or not rest:
             raise UserError(f"{p.origin}: parameter {p.name!r} is not <component>.<parameter> with component "
-                            f"one of {', '.join(components)}")
+                            f"one of {', '.join(components)}, nor a bare <parameter> (every component that has it)")
     return name, params
+
+
+def expand_bare_names(params: list, types: dict) -> list:
+    """``params`` with each bare ``<parameter>`` replaced by ``<component>.<parameter>`` of every component of
+    ``types`` (``{component: {name: FMI type}}``) that has it, in the components' order, where it stood.
+
+    So ``u0`` sets the plant's initial speed and the estimator's and controller's design speed at once: one
+    operating speed.  A bare name no component has is a :class:`UserError` naming the closest ones.
+    """
+    out = []
+    for p in params:
+        if "." in p.name:
+            out.append(p)
+            continue
+        owners = [component for component, known in types.items() if p.name in known]
+        if not owners:
+            every = sorted({name for known in types.values() for name in known})
+            close = difflib.get_close_matches(p.name, every, n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise UserError(f"{p.origin}: no component has a parameter {p.name!r}{hint}")
+        out += [Parameter(f"{component}.{p.name}", p.type, p.value, p.origin) for component in owners]
+    return out
+
+
+#: Where each component's ``u0`` acts: the plant's is its initial surge speed, the estimator's and the
+#: controller's the design (and the speed loop's set point) speed.
+SPEED_PARAMETER = "u0"
+
+
+def speed_disagreement(values: dict, defaults: dict) -> str | None:
+    """One line saying that the components' ``u0`` differ, or None when they agree (or only one has it).
+
+    Parameters
+    ----------
+    values : dict
+        ``{component: {name: value}}`` as applied (overrides of the defaults).
+    defaults : dict
+        ``{component: u0 (m/s)}`` of the components that have a ``u0``, when not set.
+    """
+    speeds = {component: values.get(component, {}).get(SPEED_PARAMETER, default)
+              for component, default in defaults.items()}
+    if len(speeds) < 2 or len({float(v) for v in speeds.values()}) == 1:
+        return None
+    listed = ", ".join(f"{component}.u0 = {float(v):g} m/s" for component, v in speeds.items())
+    goal = ("the speed loop holds controller.u0; " if "controller" in speeds else "")
+    return (f"{listed} disagree: {goal}plant.u0 is only the initial speed; set u0 (every component) "
+            "to change the operating speed")
 
 
 def convert(text: str, fmi_type: str, label: str):
@@ -212,9 +313,12 @@ def convert(text: str, fmi_type: str, label: str):
 
 
 def typed_values(params: list, types: dict) -> dict:
-    """``{component: {name: value}}`` from the parameter list; ``types`` is ``{component: {name: FMI type}}``."""
+    """``{component: {name: value}}`` from the parameter list; ``types`` is ``{component: {name: FMI type}}``.
+
+    Bare names are expanded first (:func:`expand_bare_names`).
+    """
     out = {component: {} for component in types}
-    for p in params:
+    for p in expand_bare_names(params, types):
         component, _, name = p.name.partition(".")
         known = types[component]
         if name not in known:
@@ -611,6 +715,18 @@ class FmuSystem:
 
     def parameter_types(self) -> dict:
         return {name: _parameter_types(md) for name, md in self.model_descriptions.items()}
+
+    def speed_defaults(self) -> dict:
+        """``{component: start value of its u0}`` of the FMUs that have a Real parameter ``u0``."""
+        out = {}
+        for name, md in self.model_descriptions.items():
+            v = _variables(md).get(SPEED_PARAMETER)
+            if v is not None and v.type == "Real" and v.causality == "parameter" and v.start is not None:
+                try:
+                    out[name] = float(v.start)
+                except (TypeError, ValueError):
+                    continue
+        return out
 
     def instantiate(self, values: dict, stop_time: float) -> None:
         """Instantiate every FMU, apply ``values`` ({component: {name: value}}) and initialise it."""
@@ -1087,6 +1203,31 @@ def _quiet_numerics():
     return stack
 
 
+def _effective_value(values: dict, fmus, component: str, name: str):
+    """A parameter's value in a run: as applied, else the FMU's start value (the schema's default in the
+    monolithic run); None when the component has no such Real parameter."""
+    if name in values.get(component, {}):
+        return values[component][name]
+    if fmus is not None:
+        md = fmus.model_descriptions.get(component)
+        v = _variables(md).get(name) if md is not None else None
+        try:
+            return float(v.start) if v is not None and v.type == "Real" and v.start is not None else None
+        except (TypeError, ValueError):
+            return None
+    from auv_cosim.parameters import SCHEMAS
+
+    return next((default for n, t, default, *_ in SCHEMAS.get(component, ()) if n == name and t is float), None)
+
+
+def _schema_speeds() -> dict:
+    """``{component: default u0}`` of the schemas (the monolithic run's components)."""
+    from auv_cosim.parameters import SCHEMAS
+
+    return {component: default for component, schema in SCHEMAS.items()
+            for name, _t, default, *_ in schema if name == SPEED_PARAMETER}
+
+
 def _schema_types() -> dict:
     from auv_cosim.parameters import SCHEMAS
 
@@ -1177,7 +1318,8 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
             raise UserError("--replace swaps FMUs of the co-simulation; the monolithic run has none")
         replace_components(system, replace)
     settings = run_settings(system, stop_time, step_size, output_interval)
-    scenarios = scenarios_in(system) if scenario is not None else {}
+    found = find_scenario(system, scenario if scenario is not None else system.default_set_name)
+    scenarios = ({scenario: found} if found is not None else scenarios_in(system)) if scenario is not None else {}
     scenario_name, params = parameter_list(system, scenarios, scenario, start_values)
     fmus = None
     if monolithic:
@@ -1188,11 +1330,19 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
     else:
         fmus = FmuSystem(system, workdir, extracted)
         values = typed_values(params, fmus.parameter_types())
+    disagreement = speed_disagreement(values, fmus.speed_defaults() if fmus is not None else _schema_speeds())
+    if disagreement:
+        import warnings
+
+        from .errors import ParameterWarning
+
+        warnings.warn(disagreement, ParameterWarning, stacklevel=3)
     path = None if output_file is None else output_path(output_file, scenario_name)
     outputs = {"output file": path} if path else {}
     outputs.update({label: p for label, p in (other_outputs or {}).items() if p})
     check_outputs_are_not_inputs(outputs, run_inputs(ssp_path, system, values, scenario is not None))
     interrupt = InterruptFlag()
+    stepping_started = stepping_ended = None
     try:
         interrupt.__enter__()
         if fmus is not None:
@@ -1214,10 +1364,12 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
         quiet = _quiet_numerics()
         quiet.__enter__()
         try:
+            stepping_started = time.perf_counter()
             if fmus is not None:
                 _cosimulate(fmus, settings, recorder, bar, interrupt)
             else:
                 _run_monolithic(rows, first, settings, recorder, bar, interrupt)
+            stepping_ended = time.perf_counter()
             interrupt.check()  # a Ctrl-C after the last step is one too: the rows go to the .partial
             written = recorder.finish()
         except BaseException as exc:
@@ -1246,8 +1398,13 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
     result.settings = settings
     result.output_file = written
     result.wall_time_s = time.perf_counter() - started
+    result.load_time_s = stepping_started - started
+    result.step_time_s = stepping_ended - stepping_started
+    result.description = found.description if found is not None else None
+    result.beta_max = _effective_value(values, fmus, "controller", "beta_max")
     result.parameters = values
     result.fmi_time_s = fmi_time if fmus is not None else None
+    result.warnings = [disagreement] if disagreement else []
     return result
 
 

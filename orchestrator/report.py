@@ -206,25 +206,60 @@ def _run_one(task) -> Outcome:
         from orchestrator.plotting import plot_run
 
         title = textwrap.fill(f"{name}: {caption}" + (f" [{stopped}]" if stopped else ""), 120)
-        plot_run(results, figure_path, title)
+        plot_run(results, figure_path, title, beta_max=_beta_max(values))
         figure = figure_path
     return Outcome(name, results, None, _time.perf_counter() - t0, figure, stopped)
 
 
+def _beta_max(values: dict) -> float:
+    """rad: the controller's wing-angle limit in a scenario's values (the schema's default when not set)."""
+    from auv_cosim.parameters import SCHEMAS
+
+    default = next(d for name, _t, d, *_ in SCHEMAS["controller"] if name == "beta_max")
+    return float(values.get("controller", {}).get("beta_max", default))
+
+
 def run_matrix(scenarios: dict, stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP,
                workers: int = 2, cosim: bool = False, figure_dir: str | None = None,
-               ssp_path: str = DEFAULT_SSP) -> dict:
-    """Run ``{name: (description, values)}`` on ``workers`` processes; ``{name: Outcome}``."""
+               ssp_path: str = DEFAULT_SSP, progress: bool | None = None) -> dict:
+    """Run ``{name: (description, values)}`` on ``workers`` processes; ``{name: Outcome}`` in that order.
+
+    ``progress``: a bar on stderr counting the scenarios done out of all (default: when stderr is a
+    terminal); the matrix takes minutes.
+    """
     tasks = [(name, values, stop_time, step, cosim, ssp_path,
               os.path.join(figure_dir, f"{name}.png") if figure_dir and "+" not in name else None,
               description)
              for name, (description, values) in scenarios.items()]
-    if workers <= 1:
-        outcomes = [_run_one(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            outcomes = list(pool.map(_run_one, tasks))
-    return {o.name: o for o in outcomes}
+    bar = _progress_bar(len(tasks), progress)
+    outcomes = {}
+    try:
+        if workers <= 1:
+            for task in tasks:
+                outcome = _run_one(task)
+                outcomes[outcome.name] = outcome
+                bar.update(1)
+        else:
+            from concurrent.futures import as_completed
+
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                for future in as_completed([pool.submit(_run_one, t) for t in tasks]):
+                    outcome = future.result()
+                    outcomes[outcome.name] = outcome
+                    bar.update(1)
+    finally:
+        bar.close()
+    return {task[0]: outcomes[task[0]] for task in tasks}
+
+
+def _progress_bar(total: int, enabled: bool | None):
+    """tqdm's bar on stderr of ``total`` scenarios (disabled: counts nothing visibly)."""
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, desc="report", unit="scenario", file=sys.stderr, disable=not enabled or total == 0,
+                dynamic_ncols=True)
 
 
 # ---------------------------------------------------------------------------------------------- plotting
@@ -805,7 +840,7 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
                  stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
                  cosim: bool = False, band: float = DEFAULT_BAND, only: list | None = None,
                  figures: bool = True, command: str = "auv-cosim report", diagnose: bool = True,
-                 ssp_path: str = DEFAULT_SSP) -> dict:
+                 ssp_path: str = DEFAULT_SSP, progress: bool | None = None) -> dict:
     """Run the matrix and write ``output/index.md``, ``metrics.csv``, ``figures/``; returns a summary."""
     t0 = _time.perf_counter()
     scenarios = _select(load_scenarios(scenario_dir), only)
@@ -821,7 +856,7 @@ def build_report(output: str = DEFAULT_OUTPUT, scenario_dir: str = DEFAULT_DIREC
             to_run[name + DIAGNOSTIC_SUFFIX] = (description + " [propeller pitch moment off]", variant)
     if cosim and not os.path.exists(ssp_path):
         raise ValueError(f"--cosim needs {ssp_path}; build it with `auv-cosim build`")
-    outcomes = run_matrix(to_run, stop_time, step, workers, cosim, figure_dir, ssp_path)
+    outcomes = run_matrix(to_run, stop_time, step, workers, cosim, figure_dir, ssp_path, progress)
     all_metrics = {n: run_metrics(o.results, band=band) for n, o in outcomes.items() if o.results is not None}
     metrics = {n: m for n, m in all_metrics.items() if "+" not in n}
     diagnostic = {n[: -len(DIAGNOSTIC_SUFFIX)]: m for n, m in all_metrics.items() if n.endswith(DIAGNOSTIC_SUFFIX)}
@@ -966,13 +1001,13 @@ def reference_mismatch(results: dict, reference: dict, reltol: float) -> list[st
 
 def regenerate_references(directory: str = REFERENCE_DIRECTORY, scenario_dir: str = DEFAULT_DIRECTORY,
                           stop_time: float = DEFAULT_STOP_TIME, step: float = DEFAULT_STEP, workers: int = 2,
-                          only: list | None = None) -> list[str]:
+                          only: list | None = None, progress: bool | None = None) -> list[str]:
     """Rewrite the stored references from the in-process reference run; returns the scenario names written."""
     scenarios = _select(load_scenarios(scenario_dir), only)
     # an NMPC run falls back to the LQ law for a step over its wall-time limit, so its trajectory depends on the
     # machine's load: not a reference
     scenarios = {n: sv for n, sv in scenarios.items() if not _is_nmpc(sv[1])}
-    outcomes = run_matrix(scenarios, stop_time, step, workers)
+    outcomes = run_matrix(scenarios, stop_time, step, workers, progress=progress)
     written = []
     for name, o in outcomes.items():
         if o.results is None:
@@ -1000,6 +1035,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the second run of the matrix without the propeller pitch moment")
     parser.add_argument("--regenerate-references", action="store_true",
                         help="rewrite tests/reference/<scenario>_ref.{csv,opt} instead of writing the report")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (default: scenarios done / total on stderr when it is a terminal)")
 
 
 def _command_line() -> str:
@@ -1026,12 +1063,12 @@ def run_from_args(args) -> int:
     try:
         if args.regenerate_references:
             written = regenerate_references(REFERENCE_DIRECTORY, args.scenarios, args.stop_time, args.step,
-                                            args.workers, args.only)
+                                            args.workers, args.only, progress=False if args.no_progress else None)
             print(f"wrote {len(written)} references to {os.path.relpath(REFERENCE_DIRECTORY)}")
             return 0
         summary = build_report(args.output, args.scenarios, args.stop_time, args.step, args.workers, args.cosim,
                                args.band, args.only, not args.no_figures, diagnose=not args.no_diagnostics, ssp_path=args.ssp,
-                               command=_command_line())
+                               command=_command_line(), progress=False if args.no_progress else None)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     except OSError as exc:

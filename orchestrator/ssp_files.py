@@ -395,6 +395,20 @@ def scenarios_in(system: SystemDescription) -> dict:
     return out
 
 
+def find_scenario(system: SystemDescription, name: str | None) -> ParameterSet | None:
+    """The scenario ``name`` of the SSP, or None: ``resources/<name>.ssv`` when that file carries the
+    name (the project's layout: one file read), else the scan of :func:`scenarios_in`."""
+    if not name:
+        return None
+    rel = os.path.normpath(os.path.join("resources", f"{name}.ssv"))
+    path = os.path.join(system.directory, rel)
+    if rel not in system.binding_sources and archives.inside("", f"resources/{name}.ssv") and os.path.isfile(path):
+        pset = read_parameter_set(path)
+        if pset.name == name:
+            return pset
+    return scenarios_in(system).get(name)
+
+
 def scenarios_in_directory(directory: str) -> dict:
     """Scenario parameter sets of a source directory (``ssp/`` with ``scenarios/``, or a directory of SSV files)."""
     sub = os.path.join(directory, "scenarios")

@@ -1,13 +1,15 @@
 """Parameter sweeps of the closed loop on Dask: grid and Monte Carlo designs, resumable.
 
 A sweep is a list of :class:`RunSpec` (a base scenario plus parameter
-overrides ``<component>.<parameter> -> value``), each identified by a hash
-of what determines its result (:func:`run_id`).  :func:`run_one` executes one
+overrides ``<component>.<parameter> -> value``; a bare ``<parameter>`` such
+as ``u0`` stands for every component that has it), each identified by a hash
+of its inputs and of the model that runs them (:func:`run_id`).  :func:`run_one` executes one
 run on a worker and never raises: a failing run comes back as a row with its
 error string (a collision with the floor included).  :class:`ResultTable`
 keeps the Parquet table of summary metrics, rewritten atomically as runs
 finish, so an interrupted sweep keeps what it has done and a restart skips
-those runs.
+those runs; rows of the same parameters from another model (another SSP,
+another library version) are dropped, not taken for done.
 
 Linked design parameters: the estimator's design must match the
 controller's (u0, R_c, R_o, A_d, G_d, hydro_scale, docs/CONTRIBUTING), so an
@@ -40,8 +42,9 @@ COMPONENTS = ("plant", "estimator", "controller")
 LINKED_DESIGN = tuple(name for name, *_ in DESIGN_SCHEMA)
 #: Plant hydrodynamic coefficients that ``--hydro-uncertainty`` perturbs (D_h of Appendix A).
 HYDRO_COEFFICIENTS = ("C_xu", "C_zw", "C_zq", "C_mw", "C_mq")
-#: Version of the run-id recipe; bump when what determines a result changes.
-RUN_ID_VERSION = 1
+#: Version of the run-id recipe; bump when what determines a result changes.  2: the model's digest
+#: (the SSP's bytes, or the library's sources for the monolithic engine) is part of it.
+RUN_ID_VERSION = 2
 
 from .resources import build_dir, scenario_dir  # noqa: E402 - the checkout's or the installed package's files
 
@@ -54,6 +57,23 @@ class SweepError(ValueError):
 
 
 # --------------------------------------------------------------------------- parameters
+
+
+def expand_name(name: str) -> list[str]:
+    """``"plant.u0"`` -> ``["plant.u0"]``; a bare ``"u0"`` -> the name on every component that has it
+    (``["plant.u0", "estimator.u0", "controller.u0"]``), checked against the component schemas."""
+    if "." in name:
+        split_name(name)
+        return [name]
+    owners = [c for c in COMPONENTS if name in {n for n, *_ in SCHEMAS[c]}]
+    if not owners:
+        import difflib
+
+        close = difflib.get_close_matches(name, sorted({n for c in COMPONENTS for n, *_ in SCHEMAS[c]}), n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise SweepError(f"parameter {name!r}: no component has it (a bare name sets every component that has "
+                         f"it; else give <component>.<parameter>){hint}")
+    return [f"{c}.{name}" for c in owners]
 
 
 def split_name(name: str) -> tuple[str, str]:
@@ -138,13 +158,12 @@ def component_values(base: dict, overrides: dict) -> dict:
 
 
 def parse_assignment(text: str) -> tuple[list[str], list[str]]:
-    """``"plant.u0=1,2"`` -> (["plant.u0"], ["1", "2"]); ``"a+b=..."`` sets both names to each value."""
+    """``"plant.u0=1,2"`` -> (["plant.u0"], ["1", "2"]); ``"a+b=..."`` sets both names to each value; a bare
+    name (``"u0=1,2"``) every component that has it (:func:`expand_name`)."""
     names, sep, values = text.partition("=")
     if not sep or not names or not values:
         raise SweepError(f"{text!r} is not NAME=VALUE[,VALUE...]")
-    name_list = [n.strip() for n in names.split("+")]
-    for name in name_list:
-        split_name(name)
+    name_list = list(dict.fromkeys(full for n in names.split("+") for full in expand_name(n.strip())))
     return name_list, [v.strip() for v in values.split(",")]
 
 
@@ -262,11 +281,21 @@ class RunSpec:
     trajectory_dir: str | None = None
     sample: int = -1  #: Monte Carlo index, -1 for a pure grid point
     base: dict = field(default_factory=dict)  #: the scenario's own values (read once by the client)
+    model: str = ""  #: the first 16 hex digits of :func:`model_digest` (a row's ``model_sha256``)
 
 
 def run_id(scenario: str, scenario_text: bytes, overrides: dict, stop_time: float, step: float,
-           monolithic: bool) -> str:
-    """Hash of everything that determines a run's result (16 hex digits)."""
+           monolithic: bool, model_sha256: str = "") -> str:
+    """The key of a finished run in the results table (16 hex digits of a SHA-256).
+
+    Hashed: the recipe's version, the scenario's name and the bytes of its
+    SSV file, the overrides (``repr`` of each typed value), the stop time and
+    the step, the engine (co-simulation or monolithic) and ``model_sha256``,
+    the digest of the model that runs it (:func:`model_digest`: the SSP's
+    bytes, or the library's sources for the monolithic engine).  Not hashed:
+    anything outside those files (the installed numpy, scipy, fmpy, the
+    machine), so a run repeated in another environment counts as done.
+    """
     key = {
         "version": RUN_ID_VERSION,
         "scenario": scenario,
@@ -275,8 +304,34 @@ def run_id(scenario: str, scenario_text: bytes, overrides: dict, stop_time: floa
         "stop_time": repr(float(stop_time)),
         "step": repr(float(step)),
         "engine": "monolithic" if monolithic else "cosim",
+        "model_sha256": model_sha256,
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def model_digest(ssp_path, monolithic: bool) -> str:
+    """SHA-256 (hex) of what computes a sweep's runs: the SSP's bytes for the co-simulation (every file,
+    by relative path, of an extracted SSP directory), the ``auv_cosim`` sources for the monolithic engine
+    (the library the in-process run steps)."""
+    digest = hashlib.sha256()
+    if monolithic:
+        import auv_cosim
+
+        root = Path(auv_cosim.__file__).parent
+        files = sorted(root.rglob("*.py"))
+    else:
+        root = Path(ssp_path)
+        if not root.exists():
+            raise SweepError(f"{root} not found: run 'auv-cosim build' first, or use --monolithic")
+        if root.is_file():  # an archive: the SHA-256 of its bytes
+            with open(root, "rb") as handle:
+                for chunk in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(chunk)
+            return digest.hexdigest()
+        files = sorted(p for p in root.rglob("*") if p.is_file())
+    for path in files:  # a directory: every file's relative path and bytes
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
 
 
 def make_specs(scenario: str, points: list[dict], stop_time: float, step: float, monolithic: bool,
@@ -289,20 +344,33 @@ def make_specs(scenario: str, points: list[dict], stop_time: float, step: float,
     for name, value in base.items():  # the scenario's own values pass the checks a run would apply
         typed_value(name, value)
     name = path.stem
+    model = model_digest(ssp_path, monolithic)
     specs, seen = [], set()
     sample_list = list(enumerate(samples)) if samples else [(-1, {})]
     for point in points:
         for index, sample in sample_list:
             overrides = dict(sample)
             overrides.update(point)  # an explicit grid value wins over a drawn one
-            rid = run_id(name, text, overrides, stop_time, step, monolithic)
+            rid = run_id(name, text, overrides, stop_time, step, monolithic, model)
             if rid in seen:
                 continue
             seen.add(rid)
             specs.append(RunSpec(rid, name, str(path), overrides, float(stop_time), float(step), bool(monolithic),
                                  str(ssp_path), None if trajectory_dir is None else str(trajectory_dir), index,
-                                 base))
+                                 base, model[:16]))
     return specs
+
+
+def speed_warning(specs: list[RunSpec]) -> str | None:
+    """One line when runs of the sweep have plant, estimator and controller disagree on u0, else None
+    (a grid over ``plant.u0`` alone varies only the initial speed: the speed loop holds controller.u0)."""
+    from .master import speed_disagreement
+
+    defaults = {c: next(d for n, _t, d, *_ in SCHEMAS[c] if n == "u0") for c in COMPONENTS}
+    found = [m for m in (speed_disagreement(component_values(s.base, s.overrides), defaults) for s in specs) if m]
+    if not found:
+        return None
+    return f"{len(found)} of {len(specs)} runs: {found[0]}"
 
 
 def summary_metrics(results: dict) -> dict:
@@ -429,6 +497,21 @@ class ResultTable:
     def done_ids(self, retry_failed: bool = False) -> set:
         return {i for i, r in self._by_id.items() if not (retry_failed and r.get("status") != "ok")}
 
+    def drop_stale(self, specs: list[RunSpec]) -> int:
+        """Remove the rows of the same runs as ``specs`` (scenario, parameters, horizon, engine) that another
+        model or another version of the scenario's file computed (another run id); returns how many.
+
+        A row is a run's result only for the model that computed it: one of another ``--ssp`` (or an older
+        library, or a table written before run ids held the model) is stale, not done.
+        """
+        wanted = {_point_key(_row_of(s)): s.run_id for s in specs}
+        stale = [i for i, r in self._by_id.items() if wanted.get(_point_key(r), i) != i]
+        for i in stale:
+            del self._by_id[i]
+        if stale:
+            self._dirty = True
+        return len(stale)
+
     def add(self, row: dict) -> None:
         self._by_id.pop(row["run_id"], None)  # a retried run replaces its row and moves to the end
         self._by_id[row["run_id"]] = row
@@ -468,15 +551,18 @@ def run_sweep(specs: list[RunSpec], table: ResultTable, workers: int | None = No
     ``start_method`` (default :func:`worker_start_method`).  On Dask, each
     task executes ``runs_per_task`` runs one after another (default
     :func:`default_runs_per_task`); their rows are recorded when the task ends.
-    Returns counts: total, skipped, ok, failed, the wall time (s) and its
+    Rows of the same runs computed by another model are dropped first
+    (:meth:`ResultTable.drop_stale`, counted as ``stale``).
+    Returns counts: total, skipped, ok, failed, stale, the wall time (s) and its
     split: ``startup_s`` (cluster start and :func:`warm_up` of every worker,
     or of this process when serial), ``execute_s`` (the runs themselves, to
     the last row recorded) and ``shutdown_s`` (closing the cluster, the
     table's last write).
     """
+    stale = table.drop_stale(specs)
     done = table.done_ids(retry_failed)
     todo = [s for s in specs if s.run_id not in done]
-    counts = {"total": len(specs), "skipped": len(specs) - len(todo), "ok": 0, "failed": 0}
+    counts = {"total": len(specs), "skipped": len(specs) - len(todo), "ok": 0, "failed": 0, "stale": stale}
     started = time.perf_counter()
     bar = _progress(len(todo), progress)
 
@@ -729,12 +815,19 @@ def _submit_and_collect(client, todo, record, timing, runs_per_task=None):
 
 
 def _row_of(spec: RunSpec) -> dict:
-    """What a run's row says about the run itself (its id, scenario, engine, horizon, parameters)."""
+    """What a run's row says about the run itself (its id, scenario, engine, model, horizon, parameters)."""
     row = {"run_id": spec.run_id, "scenario": spec.scenario, "engine": "monolithic" if spec.monolithic else "cosim",
+           "model_sha256": spec.model, "ssp": "" if spec.monolithic else spec.ssp_path,
            "stop_time": spec.stop_time, "step": spec.step, "sample": spec.sample,
            "parameters": json.dumps(spec.overrides, sort_keys=True)}
     row.update({f"param:{k}": v for k, v in spec.overrides.items()})
     return row
+
+
+def _point_key(row: dict) -> tuple:
+    """What a row's run was, without the model that computed it: scenario, parameters, horizon, engine."""
+    return (row.get("scenario"), row.get("parameters"), float(row.get("stop_time", math.nan)),
+            float(row.get("step", math.nan)), row.get("engine"))
 
 
 def _failed_row(spec: RunSpec, exc: BaseException) -> dict:
@@ -772,8 +865,10 @@ def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_
     if by is None:
         by = [c for c in ok.columns if c.startswith("param:") and 1 < ok[c].nunique() <= 12
               and ok[c].nunique() < max(2, len(ok))]
+        # a bare name's columns (u0 on plant, estimator, controller) hold the same values: group by the first
+        by = [c for i, c in enumerate(by) if not any(ok[c].equals(ok[b]) for b in by[:i])]
     else:
-        by = [c if c.startswith("param:") else f"param:{c}" for c in by]
+        by = [_parameter_column(ok, c) for c in by]
         missing = [c for c in by if c not in ok]
         if missing:
             raise SweepError(f"--plot-by {', '.join(m[6:] for m in missing)}: not a swept parameter")
@@ -805,6 +900,15 @@ def plot_distributions(frame, path: str | Path, metric: str = "max_abs_altitude_
     write_atomically(path, lambda tmp: fig.savefig(tmp))
     plt.close(fig)
     return path
+
+
+def _parameter_column(frame, name: str) -> str:
+    """The ``param:`` column of ``--plot-by NAME``: ``param:NAME``, or for a bare name the first component's
+    column that the table has (``u0`` -> ``param:plant.u0``)."""
+    column = name if name.startswith("param:") else f"param:{name}"
+    if column in frame or "." in name:
+        return column
+    return next((f"param:{c}.{name}" for c in COMPONENTS if f"param:{c}.{name}" in frame), column)
 
 
 def _is_metric(frame, column: str) -> bool:

@@ -47,6 +47,22 @@ def system_units() -> dict:
     return units
 
 
+#: What the system FMU does not bundle of the packages: bytecode, and the data an installed package ships
+#: (orchestrator/_shipped: the FMU sources, scenarios and references the CLI reads; not the FMU's slave).
+BUNDLE_IGNORED = ("__pycache__", "*.pyc", "_shipped")
+
+
+def _staged_package(package_dir: Path, staging: Path) -> Path:
+    """A copy of ``package_dir`` under ``staging`` without :data:`BUNDLE_IGNORED` (pythonfmu bundles a
+    project directory as it is)."""
+    import shutil
+
+    target = staging / "packages" / package_dir.name
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(package_dir, target, ignore=shutil.ignore_patterns(*BUNDLE_IGNORED))
+    return target
+
+
 def build_slave_fmu(dest: Path) -> Path:
     """The system FMU alone (pythonfmu archive with units added), without the SSP part."""
     from pythonfmu.builder import FmuBuilder
@@ -59,7 +75,8 @@ def build_slave_fmu(dest: Path) -> Path:
     requirements = dest.parent / "requirements.txt"
     inner = tuple(r for extra in COMPONENT_REQUIREMENTS.values() for r in extra)  # the FMUs it runs inside
     requirements.write_text("\n".join(REQUIREMENTS + inner + SYSTEM_REQUIREMENTS) + "\n")
-    packages = [Path(auv_cosim.__file__).parent, Path(orchestrator.__file__).parent, requirements]
+    packages = [_staged_package(Path(auv_cosim.__file__).parent, dest.parent),
+                _staged_package(Path(orchestrator.__file__).parent, dest.parent), requirements]
     path_before = list(sys.path)
     try:
         fmu = Path(FmuBuilder.build_FMU(SLAVE_SCRIPT, dest=dest, project_files=packages))

@@ -106,5 +106,32 @@ def run(args) -> int:
         kind = "native C FMUs" if file_name != "system.ssp" else "FMUs"
         print(f"wrote {system}  (SSP with {len(components)} {kind} and {len(scenarios)} scenarios, "
               f"and an FMI 2.0 co-simulation FMU; {_size(system)})")
-    print(f"built in {time.perf_counter() - started:.1f} s; try: fmpy simulate {out_dir / 'system.ssp'}")
+    warm_up_kernels(out_dir / "system.ssp")
+    print(f"built in {time.perf_counter() - started:.1f} s; try: auv-cosim simulate {out_dir / 'system.ssp'}")
     return 0
+
+
+#: Scenarios whose short runs compile every kernel a run of the matrix calls (the linear estimator and the
+#: full EKF; the NMPC's kernels compile at its first run).
+WARM_UP_SCENARIOS = ("fig03", "fig07")
+
+
+def warm_up_kernels(system_ssp: Path) -> None:
+    """Run each of :data:`WARM_UP_SCENARIOS` for one step through the new ``system.ssp``, so numba compiles
+    the FMUs' kernels into its on-disk cache now (``~/.cache/auv-cosim``, per version of the library):
+    otherwise the first ``auv-cosim simulate`` after a build paid 10-30 s of compilation."""
+    from ..errors import UserError
+    from ..master import ExtractedFmus, run_ssp
+
+    started = time.perf_counter()
+    extracted = ExtractedFmus()  # nothing of the build's FMUs kept loaded in this process afterwards
+    try:
+        for scenario in WARM_UP_SCENARIOS:
+            run_ssp(str(system_ssp), scenario=scenario, stop_time=0.05, progress=False, keep_results=False,
+                    extracted=extracted)
+    except UserError as exc:  # the files are built; say why the first run will be slow, do not fail the build
+        print(f"warning: the warm-up run of {system_ssp} failed ({exc}); the first run compiles the kernels",
+              file=sys.stderr)
+        return
+    print(f"compiled kernels ready in {time.perf_counter() - started:.1f} s (numba's cache: the first run "
+          "does not compile them)")

@@ -10,6 +10,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from ..errors import UserError
@@ -71,13 +72,23 @@ def summary_lines(result) -> list[str]:
     s = result.settings
     return [
         f"scenario {result.scenario or 'default'}: {s.stop_time:g} s in steps of {s.step_size:g} s "
-        f"({s.n_steps} steps), wall time {result.wall_time_s:.2f} s",
+        f"({s.n_steps} steps): loading {result.load_time_s:.2f} s, stepping {result.step_time_s:.2f} s "
+        f"(wall time {result.wall_time_s:.2f} s)",
         f"max |altitude error| {m.max_abs_altitude_error:.4f} m, RMS {m.rms_altitude_error:.4f} m, "
         f"final {m.final_altitude_error:+.4f} m",
-        f"max |beta| {m.max_abs_beta:.4f} rad",
+        f"max |beta| {math.degrees(m.max_abs_beta):.2f} deg",
     ] + ([f"NMPC: {int(m.nmpc_fallbacks)} step(s) fell back to the LQ law; longest solve "
           f"{1e3 * m.max_solve_time:.1f} ms (over the recorded rows)"]
          if getattr(m, "max_solve_time", 0.0) > 0.0 else [])
+
+
+def plot_title(result, monolithic: bool = False) -> str:
+    """The plot's title: the scenario's name and caption (as the report's figures have), wrapped."""
+    import textwrap
+
+    name = result.scenario or "default"
+    title = f"{name}: {result.description}" if result.description else name
+    return textwrap.fill(title + (" (monolithic)" if monolithic else ""), 120)
 
 
 def run(args) -> int:
@@ -104,7 +115,6 @@ def run(args) -> int:
     if args.plot:
         from ..plotting import plot_run
 
-        title = f"{result.scenario or 'default'}" + (" (monolithic)" if args.monolithic else "")
-        print(f"plot: {plot_run(result, args.plot, title=title)}")
+        print(f"plot: {plot_run(result, args.plot, title=plot_title(result, args.monolithic), beta_max=result.beta_max)}")
     sys.stdout.flush()
     return 0

@@ -2,7 +2,7 @@
 
 Examples::
 
-    auv-cosim sweep --scenario fig07 --grid plant.u0=1,2,3 controller.R_c=10,30 -o build/sweep.parquet
+    auv-cosim sweep --scenario fig07 --grid u0=1,2,3 controller.R_c=10,30 -o build/sweep.parquet
     auv-cosim sweep --scenario fig07 --grid estimator.mode=linear,full_ekf \\
         --monte-carlo 50 --seed 1 --hydro-uncertainty 0.5 -o build/mc.parquet --plot build/mc.png
 """
@@ -16,12 +16,17 @@ from ..errors import UserError
 
 EPILOG = """\
 Parameters are <component>.<parameter> of auv_cosim.parameters.SCHEMAS (any name
-an SSV can set).  NAME may join several names with '+' to give them one value
-(plant.u0+controller.u0=1,2,3).  Setting controller.X for a design parameter X
-(u0, R_c, R_o, A_d, G_d, hydro_scale) also sets estimator.X.  Grid points are
-crossed with the Monte Carlo samples (the same samples at every point).  Runs
-already in the table (same run id: hash of scenario, parameters, stop time,
-step, engine) are skipped; failing runs are recorded with their error."""
+an SSV can set, see `auv-cosim info SSP --parameters`), or a bare <parameter>
+for every component that has it: u0=1,2,3 sets the operating speed (plant,
+estimator and controller; plant.u0 alone is only the initial speed, the speed
+loop holds controller.u0).  NAME may join several names with '+' to give them
+one value (plant.u0+controller.u0=1,2,3).  Setting controller.X for a design
+parameter X (u0, R_c, R_o, A_d, G_d, hydro_scale) also sets estimator.X.  Grid
+points are crossed with the Monte Carlo samples (the same samples at every
+point).  Runs already in the table (same run id: hash of the scenario and its
+file, the parameters, stop time, step, engine and the model: the SSP's bytes,
+or the library's for --monolithic) are skipped; rows of the same runs by
+another model are dropped; failing runs are recorded with their error."""
 
 
 def register(subparsers) -> None:
@@ -103,10 +108,16 @@ def run(args) -> int:
             raise sweep.SweepError(f"{ssp} not found: run 'auv-cosim build' first, or use --monolithic")
         specs = sweep.make_specs(args.scenario, points, args.stop_time, args.step, args.monolithic, ssp,
                                  args.trajectories, args.scenario_dir, samples)
+        warning = sweep.speed_warning(specs)
+        if warning:
+            sys.stderr.write(f"auv-cosim sweep: warning: {warning}\n")
         table = sweep.ResultTable(args.output)
         counts = sweep.run_sweep(specs, table, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
                                  progress=not args.no_progress, retry_failed=args.retry_failed,
                                  start_method=args.worker_start, runs_per_task=args.runs_per_task)
+        if counts["stale"]:
+            sys.stdout.write(f"dropped {counts['stale']} row(s) of the same runs by another model or scenario "
+                             f"file from {args.output}\n")
         sys.stdout.write(f"{counts['total']} runs: {counts['skipped']} already done, {counts['ok']} ok, "
                          f"{counts['failed']} failed in {counts['wall_time_s']:.1f} s (start-up "
                          f"{counts['startup_s']:.1f} s, runs {counts['execute_s']:.1f} s, shutdown "

@@ -1,0 +1,85 @@
+"""What a process keeps between runs of one SSP: extraction, parsed SSD/SSV files, loaded FMUs; and what it
+reads again: a file that changed."""
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import fmpy.fmi2
+import numpy as np
+
+from orchestrator import archives, master, ssp_files
+from orchestrator.master import ExtractedFmus, run_ssp
+
+
+def _counting(monkeypatch, module, name):
+    calls = []
+    original = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def test_a_repeated_run_reads_unzips_and_loads_nothing_again(packed_ssp, tmp_path, monkeypatch):
+    archive = tmp_path / "system.ssp"
+    shutil.copyfile(packed_ssp, archive)
+    first = run_ssp(str(archive), scenario="fig08", stop_time=1.0, progress=False)
+    extracted = _counting(monkeypatch, archives, "extract_members")
+    parsed = _counting(monkeypatch, ssp_files, "_parse_xml")
+    described = _counting(monkeypatch, archives, "read_fmu")
+    constructed = _counting(monkeypatch, fmpy.fmi2.FMU2Slave, "__init__")
+    again = run_ssp(str(archive), scenario="fig08", stop_time=1.0, progress=False)
+    assert extracted == [] and parsed == []  # no member unzipped, no SSD or SSV parsed and validated again
+    assert described == [] and constructed == []  # no model description read, no library loaded again
+    for name in ("altitude", "beta", "w_hat", "nu"):
+        np.testing.assert_array_equal(first[name], again[name])
+    # and a run that shares nothing gives the very same numbers
+    alone = run_ssp(str(archive), scenario="fig08", stop_time=1.0, progress=False, extracted=ExtractedFmus())
+    np.testing.assert_array_equal(first["altitude"], alone["altitude"])
+
+
+def _with_slope(src: Path, dst: Path, slope: str) -> Path:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            if info.filename == "resources/fig07.ssv":
+                data = data.replace(b'name="plant.slope"><ssv:Real value="0.5"',
+                                    b'name="plant.slope"><ssv:Real value="' + slope.encode() + b'"')
+            zout.writestr(info, data)
+    return dst
+
+
+def test_an_ssp_rewritten_in_place_is_read_again(packed_ssp, tmp_path):
+    archive = tmp_path / "system.ssp"
+    shutil.copyfile(packed_ssp, archive)
+    before = run_ssp(str(archive), scenario="fig07", stop_time=5.0, monolithic=True, progress=False)
+    _with_slope(packed_ssp, tmp_path / "new.ssp", "0.3")
+    (tmp_path / "new.ssp").replace(archive)  # the same path, other bytes
+    after = run_ssp(str(archive), scenario="fig07", stop_time=5.0, monolithic=True, progress=False)
+    assert after.parameters["plant"]["slope"] == 0.3 and before.parameters["plant"]["slope"] == 0.5
+    direct = run_ssp(str(archive), scenario="fig07", stop_time=5.0, monolithic=True, progress=False,
+                     start_values={"plant.slope": 0.3}, extracted=ExtractedFmus())
+    np.testing.assert_array_equal(after["altitude"], direct["altitude"])
+    assert not np.array_equal(after["altitude"], before["altitude"])
+
+
+def test_an_edited_ssv_of_an_ssp_directory_is_read_again(packed_ssp, tmp_path):
+    directory = Path(ssp_files.open_ssp(str(packed_ssp), str(tmp_path / "ssp")))
+    first = run_ssp(str(directory), scenario="fig07", stop_time=1.0, monolithic=True, progress=False)
+    ssv = directory / "resources" / "fig07.ssv"
+    ssv.write_bytes(ssv.read_bytes().replace(b'"plant.slope"><ssv:Real value="0.5"',
+                                             b'"plant.slope"><ssv:Real value="0.25"'))
+    second = run_ssp(str(directory), scenario="fig07", stop_time=1.0, monolithic=True, progress=False)
+    assert (first.parameters["plant"]["slope"], second.parameters["plant"]["slope"]) == (0.5, 0.25)
+    ssv.write_bytes(b"<not xml")  # a broken file is refused every time, never served from the cache
+    for _ in range(2):
+        try:
+            run_ssp(str(directory), scenario="fig07", stop_time=1.0, monolithic=True, progress=False)
+        except master.UserError as exc:
+            assert "fig07.ssv" in str(exc) and "not well-formed" in str(exc)
+        else:
+            raise AssertionError("the broken SSV was not refused")
