@@ -511,7 +511,7 @@ def test_report_refuses_what_simulate_refuses_before_any_run(tmp_path, capsys, o
 
 def test_solver_failures_name_the_parameters_with_no_warning_lines(packed_ssp, tmp_path, capsys):
     rc = main(["simulate", packed_ssp, "--monolithic", "--output-file", tmp_path / "r.csv", "--start-values",
-               "controller.u0", "1e300", "estimator.u0", "1e300"])
+               "u0", "1e300"])
     line = one_line(capsys, rc, 2, r"\(design parameters u0=1e\+300, R_c=30, R_o=0\.1, A_d=-0\.1, G_d=5, "
                                    r"hydro_scale=1\)")
     assert "RuntimeWarning" not in line

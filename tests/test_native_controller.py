@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -30,7 +31,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from auv_cosim.parameters import SCHEMAS, make_controller
-from native_helpers import linux_binary, rows_or_collision, scalar_variables
+from native_helpers import linux_binary, native_scenarios, rows_or_collision, scalar_variables
 
 BIN = Path(sys.executable).parent
 STATE_INPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat")
@@ -261,11 +262,13 @@ def test_fmpy_source_build_gives_identical_results(native_fmus, key, tmp_path):
 @pytest.mark.slow
 def test_every_scenario_with_the_native_controller_equals_pythonfmu(native_fmus, system_ssp, tmp_path):
     from auv_cosim.scenarios import load_scenarios
+    from orchestrator.errors import UserError
     from orchestrator.master import ExtractedFmus
 
     extracted = ExtractedFmus(keep_loaded=True)
     worst = {}
-    for name in sorted(load_scenarios()):
+    names, refused = native_scenarios()
+    for name in names:
         python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
         native, stop_c = rows_or_collision(system_ssp, name, {"controller": str(native_fmus["controller"])},
                                            extracted, tmp_path / f"{name}_c.csv")
@@ -276,6 +279,10 @@ def test_every_scenario_with_the_native_controller_equals_pythonfmu(native_fmus,
         assert worst[name] < 1e-9, (name, worst[name])
         assert np.max(np.abs(python["beta"] - native["beta"])) < 1e-9, name
     assert len(worst) >= 34
+    # the others are refused at initialisation with the reason, not run on something else
+    for name, reason in refused.items():
+        with pytest.raises(UserError, match=reason):
+            rows_or_collision(system_ssp, name, {"controller": str(native_fmus["controller"])}, extracted, tmp_path / f"{name}_c.csv")
 
 
 @pytest.mark.parametrize("case,h,rel", [("fw_lqg", 1e-4, 1e-6), ("fw_lqg", 1e-5, 1e-4), ("linear", 1e-5, 1e-6),

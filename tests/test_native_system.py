@@ -14,19 +14,19 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
+from orchestrator.errors import UserError
 from orchestrator.master import ExtractedFmus
-from native_helpers import rows_or_collision
+from native_helpers import native_scenarios, rows_or_collision
 
 
 
 
 @pytest.mark.slow
 def test_every_scenario_on_the_native_system_equals_system_ssp(system_ssp, native_system_ssp, tmp_path):
-    from auv_cosim.scenarios import load_scenarios
-
     extracted = ExtractedFmus(keep_loaded=True)
     worst = {}
-    for name in sorted(load_scenarios()):
+    names, refused = native_scenarios()
+    for name in names:
         python, stop_p = rows_or_collision(system_ssp, name, None, extracted, tmp_path / f"{name}_py.csv")
         native, stop_c = rows_or_collision(native_system_ssp, name, None, extracted, tmp_path / f"{name}_c.csv")
         assert stop_p == stop_c, name
@@ -36,6 +36,10 @@ def test_every_scenario_on_the_native_system_equals_system_ssp(system_ssp, nativ
         assert worst[name] < 1e-9, (name, worst[name])
         assert float(np.max(np.abs(python["beta"] - native["beta"]))) < 1e-9, name
     assert len(worst) >= 34
+    # the others are refused at initialisation with the reason, not run on something else
+    for name, reason in refused.items():
+        with pytest.raises(UserError, match=reason):
+            rows_or_collision(native_system_ssp, name, None, extracted, tmp_path / f"{name}_c.csv")
 
 
 def test_the_native_system_is_an_fmu_and_an_ssp(native_system_ssp):
