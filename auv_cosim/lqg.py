@@ -9,6 +9,7 @@ Q_o = B B^T + G G^T, R_o = kappa.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -188,6 +189,11 @@ def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | 
     """
     vehicle = vehicle or VehicleParams()
     params = params or DesignParams()
+    key = (vehicle, params)
+    cached = _DESIGNS.get(key)
+    if cached is not None:
+        _DESIGNS.move_to_end(key)
+        return cached
     try:
         model = controller_model(vehicle, params)
         K, M, P, S, Q_o = lqg_ltr_gains(model.A, model.B, model.G, model.C, params.R_c, params.R_o)
@@ -197,7 +203,29 @@ def lqg_ltr_design(vehicle: VehicleParams | None = None, params: DesignParams | 
             raise
         values = ", ".join(f"{f.name}={getattr(params, f.name):g}" for f in fields(params))
         raise ValueError(f"{message} (design parameters {values})") from None
-    return LqgDesign(model=model, params=params, K=K, M=M, P=P, S=S, Q_o=Q_o, R_o=params.R_o)
+    design = LqgDesign(model=model, params=params, K=K, M=M, P=P, S=S, Q_o=Q_o, R_o=params.R_o)
+    _freeze_arrays(design)
+    _freeze_arrays(model)
+    _DESIGNS[key] = design
+    while len(_DESIGNS) > DESIGNS_KEPT:
+        _DESIGNS.popitem(last=False)
+    return design
+
+
+#: Designs kept per process, by (vehicle, design parameters): a design is a pure function of them, and the
+#: estimator and the controller of a run ask for the same one, again at each instantiation (two CAREs each,
+#: 5-10 ms of a repeated run of the headline scenario).  Least recently used out.
+DESIGNS_KEPT = 64
+_DESIGNS: OrderedDict = OrderedDict()
+
+
+def _freeze_arrays(record) -> None:
+    """Make the numpy arrays of a (shared) dataclass read-only: a caller changing one in place would change
+    every later run's design; numpy refuses the write instead."""
+    for f in fields(record):
+        value = getattr(record, f.name)
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
 
 
 def observer_controller(A: np.ndarray, B: np.ndarray, C: np.ndarray, K: np.ndarray, M: np.ndarray):

@@ -14,6 +14,9 @@ Runs, in one process and one invocation (each part alone with ``--only``):
 * ``breakdown``  where our master's time goes (instrumented run)
 * ``memory``     peak RSS of a 1-hour vs a 100 s run, each in its own subprocess
 * ``sweep``      16-run sweep on 2 Dask workers vs serial
+* ``cli``        whole processes: ``auv-cosim simulate`` (headline), the python-control script of the loop,
+                 ``fmpy simulate build/system.ssp``; a repeated in-process ``run_ssp`` vs python-control's
+                 ``input_output_response`` (interleaved rounds, see :func:`bench_cli`)
 
 Timing definitions (per macro step, best of ``--repeat``):
 
@@ -58,7 +61,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 
 PARTS = ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "libcosim", "breakdown", "memory",
-         "sweep")
+         "sweep", "cli")
 #: parts measured in interleaved rounds (see main)
 ROUND_PARTS = ("monolithic", "pycontrol", "master", "same_loop", "fmpy")
 #: rows of the same-loop part: our runs on the estimator of the python-control loop (the linear LQG observer)
@@ -795,6 +798,131 @@ def bench_sweep(cfg) -> dict:
 # ----------------------------------------------------------------------------- report
 
 
+# ----------------------------------------------------------------------------- cli: whole processes, repeated calls
+
+#: The ``cli`` part's process rows: label -> argv after the interpreter (``{ssp}``, ``{native}``, ``{csv}`` filled in).
+CLI_PROCESSES = {
+    "auv-cosim simulate (fig07)": ["-m", "orchestrator.cli", "simulate", "{ssp}", "--output-file", "{csv}"],
+    "auv-cosim simulate (fig03)": ["-m", "orchestrator.cli", "simulate", "{ssp}", "--scenario", "fig03",
+                                   "--output-file", "{csv}"],
+    "auv-cosim simulate native": ["-m", "orchestrator.cli", "simulate", "{native}", "--output-file", "{csv}"],
+    "python-control script": [str(REPO / "benchmarks" / "pycontrol_loop.py"), "fig07"],
+    "fmpy simulate system.ssp": ["-m", "fmpy.cli", "simulate", "{ssp}", "--output-file", "{csv}"],
+}
+#: The in-process rows: repeated calls in one process after a first one.
+CLI_CALLS = ("run_ssp system.ssp", "run_ssp system-native.ssp", "input_output_response")
+
+
+def _child_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _timed_process(argv: list, env: dict) -> tuple:
+    """(wall s, CPU s) of one whole child process, from fork to exit (its CPU from RUSAGE_CHILDREN)."""
+    cpu, started = _child_cpu(), time.perf_counter()
+    done = subprocess.run([sys.executable, *argv], env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    wall = time.perf_counter() - started
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)}: exit {done.returncode}: {done.stderr.strip()[-300:]}")
+    return wall, _child_cpu() - cpu
+
+
+def bench_cli(cfg) -> dict:
+    """Whole processes and repeated in-process calls, in interleaved rounds (``--repeat``), after one
+    unmeasured round (bytecode written, numba's kernel cache filled, the files in the page cache).
+
+    The processes run as a user runs them: the same interpreter, bytecode caching on (this machine's
+    sandbox sets ``PYTHONDONTWRITEBYTECODE``, which makes every process compile the project's sources
+    again), one BLAS thread (as the CLI sets).  A process's time is fork to exit; its CPU time from
+    ``RUSAGE_CHILDREN``.  In-process: :func:`orchestrator.master.run_ssp` of the headline scenario
+    called again in this process (its SSP unzipped, parsed and its FMUs loaded by the first call) and
+    python-control's ``input_output_response`` of the same loop, wall and process CPU time per call.
+    """
+    import pycontrol_loop
+
+    from orchestrator.master import run_ssp
+
+    native = cfg.ssp.with_name("system-native.ssp")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    walls, cpus = defaultdict(list), defaultdict(list)
+    values = scenario_values(cfg.scenario)
+    with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
+        fill = {"{ssp}": str(cfg.ssp), "{native}": str(native), "{csv}": os.path.join(tmp, "out.csv")}
+        calls = {
+            "run_ssp system.ssp": lambda: run_ssp(str(cfg.ssp), scenario=cfg.scenario, progress=False),
+            "run_ssp system-native.ssp": lambda: run_ssp(str(native), scenario=cfg.scenario, progress=False),
+            "input_output_response": lambda: pycontrol_loop.run(values["plant"], values["controller"],
+                                                                cfg.stop_time, cfg.step),
+        }
+        for index in range(cfg.repeat + 1):
+            for label, argv in CLI_PROCESSES.items():
+                wall, cpu = _timed_process([fill.get(a, a) for a in argv], env)
+                if index:
+                    walls[label].append(wall)
+                    cpus[label].append(cpu)
+            for label, call in calls.items():
+                cpu, started = time.process_time(), time.perf_counter()
+                r = call()
+                wall = time.perf_counter() - started
+                if label == "input_output_response":  # its own clock: input_output_response alone, not the build
+                    wall, cpu_used = r["wall_s"], r["cpu_s"]
+                else:
+                    cpu_used = time.process_time() - cpu
+                if index:
+                    walls[label].append(wall)
+                    cpus[label].append(cpu_used)
+            print(f"[cli] round {index}/{cfg.repeat}{' (warm-up)' if not index else ''} done", file=sys.stderr,
+                  flush=True)
+    return {label: {"best_wall_s": min(walls[label]), "median_wall_s": float(np.median(walls[label])),
+                    "best_cpu_s": min(cpus[label]), "median_cpu_s": float(np.median(cpus[label])),
+                    "process": label in CLI_PROCESSES}
+            for label in list(CLI_PROCESSES) + list(CLI_CALLS)}
+
+
+def print_cli(r: dict) -> None:
+    """The ``cli`` part's table, its ratios and the issue's goals."""
+    p = print
+    p("cli: whole processes (fork to exit) and repeated in-process calls, best and median of the rounds;")
+    p("wall and CPU time in s (CPU: the work, whatever else runs on the machine):")
+    p(f"  {'':<32}{'best wall':>10}{'median':>8}{'best CPU':>10}{'median':>8}")
+    for label, row in r.items():
+        if label == "run_ssp system.ssp":
+            p("  in one process, called again:")
+        p(f"  {label:<32}{row['best_wall_s']:>10.3f}{row['median_wall_s']:>8.3f}{row['best_cpu_s']:>10.3f}"
+          f"{row['median_cpu_s']:>8.3f}")
+
+    def ratio(slow, fast, key):
+        return r[slow][key] / r[fast][key]
+
+    p("ratios (> 1: the second is slower), best and median wall, best CPU:")
+    for fast, slow in (("auv-cosim simulate (fig07)", "python-control script"),
+                       ("auv-cosim simulate (fig03)", "python-control script"),
+                       ("auv-cosim simulate native", "python-control script"),
+                       ("run_ssp system.ssp", "input_output_response"),
+                       ("run_ssp system-native.ssp", "input_output_response"),
+                       ("run_ssp system-native.ssp", "run_ssp system.ssp")):
+        p(f"  {fast + ' vs ' + slow:<58}{ratio(slow, fast, 'best_wall_s'):6.2f}x"
+          f"{ratio(slow, fast, 'median_wall_s'):7.2f}x{ratio(slow, fast, 'best_cpu_s'):7.2f}x")
+    goals = [("auv-cosim simulate system.ssp >= 4x python-control script (process)",
+              ratio("python-control script", "auv-cosim simulate (fig07)", "best_wall_s"), 4.0, "x"),
+             ("auv-cosim simulate system.ssp <= 1.0 s (process)", r["auv-cosim simulate (fig07)"]["best_wall_s"],
+              -1.0, " s"),
+             ("repeated run_ssp >= 5x input_output_response",
+              ratio("input_output_response", "run_ssp system.ssp", "best_wall_s"), 5.0, "x"),
+             ("fmpy simulate build/system.ssp <= 1.5 s (process)", r["fmpy simulate system.ssp"]["best_wall_s"],
+              -1.5, " s")]
+    p("goals (issue 17; best wall time, CPU time in brackets where it differs from the wall's verdict):")
+    for label, value, goal, unit in goals:
+        met = value <= -goal if goal < 0 else value >= goal
+        p(f"  {label:<72}{value:7.2f}{unit}  {'met' if met else 'NOT met'}")
+    p(f"  (CPU: simulate {r['auv-cosim simulate (fig07)']['best_cpu_s']:.2f} s, fmpy simulate "
+      f"{r['fmpy simulate system.ssp']['best_cpu_s']:.2f} s, python-control script / simulate "
+      f"{ratio('python-control script', 'auv-cosim simulate (fig07)', 'best_cpu_s'):.2f}x)")
+    p("")
+
+
 def _max_abs(r) -> float:
     return float(np.max(np.abs(np.asarray(r["altitude_error"]))))
 
@@ -979,6 +1107,8 @@ def print_report(cfg, results: dict, errors: dict) -> None:
           f"no time, end to end would be {(fixed + runs) / (fixed + runs / 2):.2f}x")
         p(f"  command: auv-cosim {s['2 workers']['command'].split('cli ', 1)[-1]}")
         p("")
+    if "cli" in results:
+        print_cli(results["cli"])
     for part, message in errors.items():
         p(f"{part}: FAILED: {message}")
 
@@ -1017,7 +1147,7 @@ def main(argv=None) -> int:
     results, errors = {}, {}
     # breakdown before libcosim: libcosim's derived overhead uses the crossing cost measured here.
     order = [p for p in ("monolithic", "pycontrol", "master", "same_loop", "floor", "fmpy", "breakdown", "libcosim",
-                         "memory", "sweep") if p in parts]
+                         "memory", "sweep", "cli") if p in parts]
     # The throughput parts run in rounds, each round every part once, the best round of each row kept: a
     # shared machine's speed drifts by tens of per cent over a minute, and interleaving keeps that drift out
     # of the ratios (part after part, a ratio compared the machine at two different times).
