@@ -97,6 +97,8 @@ class RunResult(dict):
     step_time_s: float = 0.0
     description: str | None = None  #: the scenario's caption (its SSV's description), when it has one
     beta_max: float | None = None  #: rad, the controller's wing-angle limit in this run, when it has one
+    #: :class:`orchestrator.pacing.PacingReport` of a ``real_time`` run (None: not paced)
+    pacing = None
 
     def to_pandas(self):
         """The recorded rows as a ``pandas.DataFrame``: index ``time`` (s), one column per signal of
@@ -1104,7 +1106,10 @@ def _stopped_error(exc) -> UserError:
     return cls(str(exc))
 
 
-def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
+def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt: InterruptFlag,
+                pacer=None) -> None:
+    """The stepping loop; ``pacer`` (:class:`orchestrator.pacing.RealTimePacer`): one step per return to
+    Python, each started on the wall clock's schedule."""
     import numpy as np
 
     from auv_cosim.faults import RunStopped
@@ -1117,12 +1122,16 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
     except RunStopped as exc:
         raise _stopped_error(exc) from None
     # Between two returns to Python: the progress bar's unit, at most CHUNK_STEPS (the Ctrl-C latency).
-    chunk = max(1, min(n // 200, CHUNK_STEPS))
+    chunk = 1 if pacer is not None else max(1, min(n // 200, CHUNK_STEPS))
     rows = np.empty((chunk, len(COLUMNS)))  # at most one row per step
     k = 0
     while k < n:
         interrupt.check()
+        if pacer is not None:
+            pacer.wait(k)
         code, k_next, n_rows = fmus.run(k, min(n, k + chunk), h, n, every, rows)
+        if pacer is not None:
+            pacer.finished(k)
         recorder.write_rows(rows[:n_rows])
         if code == 2:
             interrupt.check()
@@ -1161,7 +1170,8 @@ def _start_monolithic(values: dict, settings: RunSettings):
         raise UserError(str(exc)) from None
 
 
-def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, interrupt: InterruptFlag) -> None:
+def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, interrupt: InterruptFlag,
+                    pacer=None) -> None:
     from auv_cosim.faults import RunStopped
 
     n, every = settings.n_steps, settings.record_every
@@ -1178,9 +1188,13 @@ def _run_monolithic(rows, first: tuple, settings: RunSettings, recorder, bar, in
                 recorder.write(row)
             if bar is not None and k and k % chunk == 0:
                 bar.update(chunk)
+            if pacer is not None and k < n:
+                pacer.wait(k)
             row = next(rows, None)
             if row is None:
                 break
+            if pacer is not None:
+                pacer.finished(k)
             k += 1
     except RunStopped as exc:
         raise _stopped_error(exc) from None
@@ -1238,7 +1252,7 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
             step_size: float | None = None, output_interval: float | None = None, output_file: str | None = None,
             monolithic: bool = False, progress: bool | None = None, keep_results: bool = True,
             extracted: ExtractedFmus | None = None, replace: dict | None = None, max_kept_rows: int | None = None,
-            other_outputs: dict | None = None) -> RunResult:
+            other_outputs: dict | None = None, real_time: float | None = None) -> RunResult:
     """Run the closed loop of an SSP (``.ssp`` archive or extracted directory).
 
     Parameters
@@ -1283,6 +1297,11 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     other_outputs : dict, optional
         ``{label: path}`` of further files the caller will write (``--plot``):
         refused, as ``output_file`` is, when one of them is a file the run reads.
+    real_time : float, optional
+        Pace the macro steps against the wall clock at this factor (1.0 = real
+        time: step k starts k h / factor after the first); the result's
+        ``pacing`` (:class:`orchestrator.pacing.PacingReport`) counts the
+        overruns.  Default: as fast as possible.
 
     Raises :class:`UserError` (and its :class:`CollisionError`,
     :class:`DivergenceError`) for bad input and stopped runs, one line naming
@@ -1305,13 +1324,21 @@ def run_ssp(ssp_path: str, scenario: str | None = None, start_values=None, stop_
     with reported_as(ssp_path, directory):
         return _run_system(started, ssp_path, directory, None, scenario, start_values, stop_time, step_size,
                            output_interval, output_file, monolithic, progress, keep_results, extracted,
-                           replace, max_kept_rows, other_outputs)
+                           replace, max_kept_rows, other_outputs, real_time)
 
 
 def _run_system(started, ssp_path, directory, workdir, scenario, start_values, stop_time, step_size,
                 output_interval, output_file, monolithic, progress, keep_results, extracted, replace,
-                max_kept_rows, other_outputs) -> RunResult:
+                max_kept_rows, other_outputs, real_time=None) -> RunResult:
     """:func:`run_ssp` once the SSP is open in ``directory``."""
+    pacer = None
+    if real_time is not None:
+        from .pacing import check_factor
+
+        try:
+            real_time = check_factor(real_time)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
     system = read_ssd(directory)
     if replace:
         if monolithic:
@@ -1364,11 +1391,15 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
         quiet = _quiet_numerics()
         quiet.__enter__()
         try:
+            if real_time is not None:
+                from .pacing import RealTimePacer
+
+                pacer = RealTimePacer(real_time, settings.step_size)
             stepping_started = time.perf_counter()
             if fmus is not None:
-                _cosimulate(fmus, settings, recorder, bar, interrupt)
+                _cosimulate(fmus, settings, recorder, bar, interrupt, pacer)
             else:
-                _run_monolithic(rows, first, settings, recorder, bar, interrupt)
+                _run_monolithic(rows, first, settings, recorder, bar, interrupt, pacer)
             stepping_ended = time.perf_counter()
             interrupt.check()  # a Ctrl-C after the last step is one too: the rows go to the .partial
             written = recorder.finish()
@@ -1405,6 +1436,7 @@ def _run_system(started, ssp_path, directory, workdir, scenario, start_values, s
     result.parameters = values
     result.fmi_time_s = fmi_time if fmus is not None else None
     result.warnings = [disagreement] if disagreement else []
+    result.pacing = pacer.report() if pacer is not None else None
     return result
 
 

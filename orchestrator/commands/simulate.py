@@ -43,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--replace", action="append", default=[], metavar="COMPONENT=FMU",
                    help="run FMU in place of the SSP's component (variables matched by name), e.g. "
                         "controller=build/native/controller.fmu; repeatable")
+    p.add_argument("--real-time", nargs="?", type=float, const=1.0, default=None, metavar="FACTOR",
+                   help="pace the macro steps against the wall clock (1.0 = real time, the default FACTOR; "
+                        "2 = twice as fast) and report overruns (count, worst lateness)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -79,7 +82,8 @@ def summary_lines(result) -> list[str]:
         f"max |beta| {math.degrees(m.max_abs_beta):.2f} deg",
     ] + ([f"NMPC: {int(m.nmpc_fallbacks)} step(s) fell back to the LQ law; longest solve "
           f"{1e3 * m.max_solve_time:.1f} ms (over the recorded rows)"]
-         if getattr(m, "max_solve_time", 0.0) > 0.0 else [])
+         if getattr(m, "max_solve_time", 0.0) > 0.0 else []) + (
+        [result.pacing.summary_line()] if getattr(result, "pacing", None) is not None else [])
 
 
 def plot_title(result, monolithic: bool = False) -> str:
@@ -108,7 +112,8 @@ def run(args) -> int:
                      progress=False if args.no_progress else None,
                      keep_results=bool(args.plot),  # the CSV streams to disk; rows kept only for the plot
                      max_kept_rows=PLOT_ROWS,  # a long run's plot is decimated, its memory bounded
-                     replace=replacement_map(args.replace), other_outputs={"--plot": args.plot})
+                     replace=replacement_map(args.replace), other_outputs={"--plot": args.plot},
+                     real_time=args.real_time)
     for line in summary_lines(result):
         print(line)
     print(f"results: {result.output_file}")
