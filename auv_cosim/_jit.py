@@ -32,16 +32,47 @@ def _numba():
     return numba
 
 
+_QUICK_LOAD_CACHE = []  # the class below, made once numba is imported
+
+
+def _quick_load_cache():
+    """numba's ``FunctionCache`` without the target context's refresh before a load from the disk cache.
+
+    numba refreshes its CPU target before every cache load: the first refresh
+    of a process registers every typing and lowering implementation numba has
+    (its math, cmath, numpy, list, set, unicode ... modules: 0.3-0.5 s).  A
+    cached kernel needs none of them: it is machine code, linked against
+    numba's helpers and runtime (NRT), which are all this load initialises.  A kernel that is not in the cache (or whose entry does not fit)
+    is compiled as before, and numba's compiler refreshes both contexts
+    first.  Per dispatcher: numba itself is not patched.
+    """
+    if not _QUICK_LOAD_CACHE:
+        from numba.core.caching import FunctionCache
+        from numba.core.runtime import rtsys
+
+        class QuickLoadCache(FunctionCache):
+            def load_overload(self, sig, target_context):
+                rtsys.initialize(target_context)  # the runtime (NRT) the kernels link to: once per process
+                with self._guard_against_spurious_io_errors():
+                    return self._load_overload(sig, target_context)
+
+        _QUICK_LOAD_CACHE.append(QuickLoadCache)
+    return _QUICK_LOAD_CACHE[0]
+
+
 def jit(function):
     """``function`` compiled with ``numba.njit`` (cached, GIL released), or unchanged without numba.
 
     ``error_model="python"`` keeps Python's behaviour for a division by zero
-    (ZeroDivisionError, not inf).
+    (ZeroDivisionError, not inf).  The on-disk cache is numba's own, loaded
+    without the refresh of the whole target (:func:`_quick_load_cache`).
     """
     numba = _numba()
     if numba is None:
         return function
-    return numba.njit(cache=True, nogil=True, error_model="python")(function)
+    dispatcher = numba.njit(nogil=True, error_model="python")(function)
+    dispatcher._cache = _quick_load_cache()(dispatcher.py_func)  # what Dispatcher.enable_caching sets
+    return dispatcher
 
 
 def enabled() -> bool:
