@@ -23,9 +23,102 @@ import shutil
 import sys
 import tempfile
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Initial, Fmi2Status
+#: The packages this FMU bundles in ``resources/`` and imports from a stable copy (:func:`_use_stable_packages`).
+BUNDLED_PACKAGES = ("auv_cosim", "orchestrator", "pythonfmu")
+#: Environment variable naming the cache directory (as the component FMUs' library copies; default ~/.cache/auv-cosim).
+CACHE_VARIABLE = "AUV_COSIM_CACHE_DIR"
+
+
+def _packages_digest(root: str) -> str:
+    """SHA-256 over the relative paths and bytes of the bundled packages' files under ``root`` (no bytecode)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for package in BUNDLED_PACKAGES:
+        for folder, dirs, files in os.walk(os.path.join(root, package)):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            for name in sorted(files):
+                if name.endswith(".pyc"):
+                    continue
+                path = os.path.join(folder, name)
+                with open(path, "rb") as handle:
+                    digest.update(os.path.relpath(path, root).encode() + b"\0" + handle.read() + b"\0")
+    return digest.hexdigest()
+
+
+#: A copy not used for this long is removed when a new copy is made (s): 30 days, as the library copies.
+UNUSED_COPY_LIFETIME_S = 30 * 24 * 3600.0
+
+
+def _remove_unused_copies(folder: str) -> None:
+    """Remove the copies (and abandoned temporary directories) in ``folder`` untouched for the copy lifetime."""
+    import time
+
+    oldest = time.time() - UNUSED_COPY_LIFETIME_S
+    for entry in os.scandir(folder):
+        try:
+            if entry.is_dir() and entry.stat().st_mtime < oldest:
+                doomed = os.path.join(folder, f".removing-{entry.name}-{os.getpid()}")
+                os.rename(entry.path, doomed)  # renamed first: a process looking it up sees it whole or not at all
+                shutil.rmtree(doomed, ignore_errors=True)
+        except OSError:  # another process removed or renamed it first
+            continue
+
+
+def _use_stable_packages() -> str | None:
+    """Import the bundled packages from a copy at a path that depends on their content only.
+
+    A host unzips the FMU to a new directory each time, and the FMU bundles no
+    bytecode: importing ``auv_cosim``, ``orchestrator`` and ``pythonfmu`` from
+    there compiled their sources again in every process (0.1-0.15 s of ``fmpy
+    simulate build/system.ssp``).  Their copy in
+    ``$AUV_COSIM_CACHE_DIR/system/<digest>`` (default ``~/.cache/auv-cosim``)
+    keeps its ``__pycache__``: written once to a temporary directory and
+    renamed into place, checked against its digest at each use (a copy
+    edited by hand is not used), put first on ``sys.path``.  Without a
+    writable cache, or when the host has already imported one of them (a
+    test, the project's master), nothing changes (None).  The copy leaves
+    ``sys.path`` once the script's imports are done: the packages' modules
+    imported later are found through the packages' own paths.
+    """
+    if any(name in sys.modules for name in BUNDLED_PACKAGES):
+        return None
+    resources = os.path.dirname(os.path.abspath(__file__))
+    if not all(os.path.isfile(os.path.join(resources, p, "__init__.py")) for p in BUNDLED_PACKAGES):
+        return None  # run from the source tree
+    try:
+        digest = _packages_digest(resources)
+        root = os.environ.get(CACHE_VARIABLE) or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "auv-cosim")
+        target = os.path.join(root, "system", digest)
+        if not os.path.isdir(target):
+            os.makedirs(os.path.dirname(target), exist_ok=True)
+            _remove_unused_copies(os.path.dirname(target))
+            staging = tempfile.mkdtemp(prefix=f".{digest[:16]}-", dir=os.path.dirname(target))
+            for package in BUNDLED_PACKAGES:
+                shutil.copytree(os.path.join(resources, package), os.path.join(staging, package),
+                                ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            try:
+                os.rename(staging, target)
+            except OSError:  # another process put its copy there first
+                shutil.rmtree(staging, ignore_errors=True)
+        if _packages_digest(target) != digest:
+            return None
+        try:
+            os.utime(target)
+        except OSError:
+            pass
+    except OSError:  # read-only or full cache: imported from resources/ as before
+        return None
+    sys.path.insert(0, target)
+    return target
+
+
+_STABLE_PACKAGES = _use_stable_packages()
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String  # noqa: E402
+from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
+from pythonfmu.enums import Fmi2Initial, Fmi2Status  # noqa: E402
 
 
 def _import_library_interpreted() -> None:
@@ -57,6 +150,9 @@ _import_library_interpreted()
 
 from auv_cosim.signals import SIGNALS  # noqa: E402
 from orchestrator.system_fmu.system_parameters import effective_value, start_values, system_parameters  # noqa: E402
+
+if _STABLE_PACKAGES is not None and _STABLE_PACKAGES in sys.path:
+    sys.path.remove(_STABLE_PACKAGES)
 
 # pythonfmu 0.7.0 re-executes this script at every fmi2Instantiate and then drops one reference to the
 # module dict it only borrowed; without one extra reference per execution the dict is freed twice at
