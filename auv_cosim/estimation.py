@@ -445,6 +445,25 @@ def joseph_update(p_prior: np.ndarray, s: float, r_d: float) -> tuple:
     return gain, 0.5 * (p_post + p_post.T)
 
 
+@jit
+def ekf_time_update_into(c: tuple, wing_constants: tuple, x: np.ndarray, beta: float, p: np.ndarray,
+                         q_d: np.ndarray, h: float, substeps: int, x_prior: np.ndarray, p_prior: np.ndarray) -> None:
+    """:func:`ekf_time_update` with P_prior written into ``p_prior`` (the same numbers).
+
+    Returning a new array from a compiled call costs the caller about 0.8 us
+    (the array's box); the estimator's step writes into arrays it owns.
+    """
+    p_prior[:, :] = ekf_time_update(c, wing_constants, x, beta, p, q_d, h, substeps, x_prior)
+
+
+@jit
+def joseph_update_into(p_prior: np.ndarray, s: float, r_d: float, gain: np.ndarray, p_post: np.ndarray) -> None:
+    """:func:`joseph_update` with the gain written into ``gain`` and the posterior into ``p_post``."""
+    g, post = joseph_update(p_prior, s, r_d)
+    gain[:] = g
+    p_post[:, :] = post
+
+
 class NonlinearEstimatorModel:
     """Right-hand side of the EKF model, Eqs. (26)-(27), and its Jacobian.
 
@@ -525,6 +544,8 @@ class StateEstimator:
         self._bias_steps = StepCache(lambda h: zoh_input_matrix(self.model.A, self.bias.reshape(5, 1), h).ravel())
         self.x_hat = np.zeros(5)
         self._prior = np.empty(5)
+        self._p_prior = np.empty((5, 5))  # full EKF's scratch: P_prior and the gain of a step
+        self._gain = np.empty(5)
         self.P: np.ndarray | None = None
         self.innovation = 0.0
         self.normalised_innovation = 0.0
@@ -618,13 +639,16 @@ class StateEstimator:
         if self.P is None:
             self.P = filt.P_prior - np.outer(filt.L, filt.L) * (filt.P_prior[3, 3] + filt.R_d)
         model = self.nonlinear
-        return ekf_time_update(model.constants, model.vehicle._wing_constants, self.x_hat, float(beta), self.P,
-                               filt.Q_d, float(h), self.SUBSTEPS, x_prior)
+        p_prior = self._p_prior  # scratch: read by this step only
+        ekf_time_update_into(model.constants, model.vehicle._wing_constants, self.x_hat, float(beta), self.P,
+                             filt.Q_d, float(h), self.SUBSTEPS, x_prior, p_prior)
+        return p_prior
 
     def _full_ekf_update(self, p_prior: np.ndarray, s: float, r_d: float) -> np.ndarray:
         """Gain and Joseph-form posterior of :func:`joseph_update`; keeps the posterior in ``P``."""
-        gain, self.P = joseph_update(p_prior, float(s), float(r_d))
-        return gain
+        self.P = np.empty((5, 5))  # a new array each step, as x_hat: a caller may keep the last one
+        joseph_update_into(p_prior, float(s), float(r_d), self._gain, self.P)
+        return self._gain
 
     @property
     def f_hat(self) -> float:
