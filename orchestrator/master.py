@@ -1121,8 +1121,14 @@ def _cosimulate(fmus: FmuSystem, settings: RunSettings, recorder, bar, interrupt
         _check_row_health(first)
     except RunStopped as exc:
         raise _stopped_error(exc) from None
-    # Between two returns to Python: the progress bar's unit, at most CHUNK_STEPS (the Ctrl-C latency).
-    chunk = 1 if pacer is not None else max(1, min(n // 200, CHUNK_STEPS))
+    # Between two returns to Python: the progress bar's unit (about 200 updates), at most CHUNK_STEPS (the
+    # Ctrl-C latency); without a bar CHUNK_STEPS (a native loop's step is ~3 us: each return costs one).
+    if pacer is not None:
+        chunk = 1
+    elif bar is not None:
+        chunk = max(1, min(n // 200, CHUNK_STEPS))
+    else:
+        chunk = CHUNK_STEPS
     rows = np.empty((chunk, len(COLUMNS)))  # at most one row per step
     k = 0
     while k < n:

@@ -89,6 +89,22 @@ class RunSummary:
         if self._fallbacks is not None:
             self.nmpc_fallbacks = row[self._fallbacks]
 
+    def add_block(self, block: np.ndarray) -> None:
+        """The rows of a ``(m, columns)`` float64 array, in order: the same figures as :meth:`add` row by row,
+        bit for bit (the squares summed in row order by ``cumsum``, not numpy's pairwise sum)."""
+        if not len(block):
+            return
+        e = block[:, self._error]
+        self.rows += len(block)
+        self.final_altitude_error = float(e[-1])
+        self._sum_squares = float(np.cumsum(np.concatenate(((self._sum_squares,), e * e)))[-1])
+        self.max_abs_altitude_error = max(self.max_abs_altitude_error, float(np.max(np.abs(e))))
+        self.max_abs_beta = max(self.max_abs_beta, float(np.max(np.abs(block[:, self._beta]))))
+        if self._solve is not None:
+            self.max_solve_time = max(self.max_solve_time, float(np.max(block[:, self._solve])))
+        if self._fallbacks is not None:
+            self.nmpc_fallbacks = float(block[-1, self._fallbacks])
+
     @property
     def rms_altitude_error(self) -> float:
         if self._rms is not None:
@@ -156,8 +172,7 @@ class _Rows:
         if not m:
             return
         if not self._exact or self._max_kept is not None:
-            for row in block.tolist():  # row by row: the summary's sums stay those of one add per row
-                self._running.add(row)
+            self._running.add_block(block)
         if self._array is not None:
             self._keep(block)
         self.count += m
