@@ -13,6 +13,7 @@
  * in fmi2FreeInstance; FMU state copies come from the pool inside the instance.
  */
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
@@ -159,7 +160,10 @@ void fmi2FreeInstance(fmi2Component c)
     Fmi2Instance *instance = (Fmi2Instance *)c;
     if (!instance) return;
     fmi2CallbackFreeMemory free_memory = instance->context.functions.freeMemory;
-    memset(instance, 0, sizeof *instance); /* a host that uses it after this finds no logger and state 0 */
+    /* a host that uses it after this finds no logger and state 0 (the model data is not cleared: see
+     * model_initialize_instance) */
+    memset(&instance->model, 0, offsetof(ModelInstance, data));
+    memset(&instance->context, 0, sizeof instance->context);
     free_memory(instance);
 }
 
