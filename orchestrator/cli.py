@@ -181,8 +181,20 @@ def exit_now_if_fmus_loaded(code: int) -> None:
 
 
 def run() -> None:
-    """Console-script entry point of ``auv-cosim``."""
+    """Console-script entry point of ``auv-cosim``.
+
+    After an interrupt (130, 143) the process leaves through ``os._exit`` as well: a Ctrl-C that lands
+    while an extension module is being imported (numba's, at about 0.5 s) is reported and handled, but
+    CPython's finalisation then sometimes ends the process by SIGINT itself (exit -2, not 130).
+    """
     code = main()
+    if code in (130, 143) and "pythonfmu" not in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        master = sys.modules.get("orchestrator.master")
+        if master is not None:
+            master.remove_temporary_roots()
+        os._exit(code)
     exit_now_if_fmus_loaded(code)
     sys.exit(code)
 

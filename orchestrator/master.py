@@ -456,7 +456,23 @@ def _gil_keeping(dll, functions: list) -> list:
 
 
 def _variables(model_description) -> dict:
-    return {v.name: v for v in model_description.modelVariables}
+    """``{name: ScalarVariable}`` of a model description, built once per description object (the extracted
+    FMUs keep theirs across runs, and a run asks a few dozen times; :data:`_VARIABLES_KEPT` kept)."""
+    key = id(model_description)
+    cached = _VARIABLES.get(key)
+    if cached is None or cached[0] is not model_description or cached[1] is not model_description.modelVariables:
+        cached = (model_description, model_description.modelVariables,
+                  {v.name: v for v in model_description.modelVariables})
+        _VARIABLES[key] = cached
+        while len(_VARIABLES) > _VARIABLES_KEPT:
+            del _VARIABLES[next(iter(_VARIABLES))]
+    return cached[2]
+
+
+#: model descriptions whose variable tables :func:`_variables` keeps (oldest out); the entry holds the
+#: description, so an id is never reused while its entry lives
+_VARIABLES_KEPT = 64
+_VARIABLES: dict = {}
 
 
 def check_connections(system, model_descriptions: dict) -> None:

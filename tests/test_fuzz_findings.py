@@ -228,12 +228,16 @@ def test_sigterm_is_an_interrupt_keeping_the_rows_and_leaving_nothing_in_tmpdir(
 
 
 def test_ctrl_c_and_sigterm_during_start_up_print_no_traceback(packed_ssp, tmp_path):
-    for sig, code, word in ((signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")):
+    # at 0.5-0.7 s the signal lands in numba's import: before, CPython's finalisation then sometimes ended the
+    # process by SIGINT (exit -2) after the CLI had reported the interrupt
+    for sig, code, word, delay in ((signal.SIGINT, 130, "interrupted", 0.4), (signal.SIGTERM, 143, "terminated", 0.4),
+                                   (signal.SIGINT, 130, "interrupted", 0.5), (signal.SIGINT, 130, "interrupted", 0.6),
+                                   (signal.SIGINT, 130, "interrupted", 0.7)):
         run = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "simulate", str(packed_ssp),
                                 "--monolithic", "--stop-time", "5000", "--output-file", str(tmp_path / "r.csv")],
                                stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, env=ENV)
-        time.sleep(0.4)  # importing numpy, scipy, the verbs
+        time.sleep(delay)  # importing numpy, scipy, numba, the verbs
         run.send_signal(sig)
         _out, err = run.communicate(timeout=60)
         assert run.returncode == code and "Traceback" not in err, err
