@@ -235,8 +235,9 @@ def test_ctrl_c_and_sigterm_during_start_up_print_no_traceback(packed_ssp, tmp_p
                                    (signal.SIGINT, 130, "interrupted", 0.7)):
         run = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "simulate", str(packed_ssp),
                                 "--monolithic", "--stop-time", "5000", "--output-file", str(tmp_path / "r.csv")],
-                               stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, env=ENV)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                               # SIGINT as in a terminal, also when the suite runs in the background (SIG_IGN)
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         time.sleep(delay)  # importing numpy, scipy, numba, the verbs
         run.send_signal(sig)
         _out, err = run.communicate(timeout=60)
