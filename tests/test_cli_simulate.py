@@ -175,7 +175,10 @@ def test_ctrl_c_exits_130_and_keeps_the_rows_in_a_partial_file(packed_ssp, tmp_p
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "simulate", str(packed_ssp), "--monolithic",
                              "--stop-time", "5000", "--output-file", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                            env={**os.environ, "PYTHONPATH": str(REPO)})
+                            env={**os.environ, "PYTHONPATH": str(REPO)},
+                            # Ctrl-C as in a terminal, also when the suite runs in the background (where the
+                            # shell starts it, and so this child, with SIGINT ignored)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
 
     def streamed_rows() -> int:  # the run streams into a temporary <out>.<random>.partial of its own

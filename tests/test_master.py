@@ -185,7 +185,9 @@ def test_run_records_the_rows_it_should_and_stops_at_a_refusal(packed_ssp, tmp_p
         if stepper == "c":  # the C step times its doStep calls (the Python step leaves 0)
             assert np.all(trace[:, 1:] > 0.0)
             assert np.all(trace[:, 1:].sum(axis=1) < np.diff(np.append(trace[:, 0], time.perf_counter())))
-            assert np.all(trace[:, 2] > trace[:, 1])  # doStep takes longer than setReal
+            # doStep takes longer than setReal (the median of the 5 steps: one preempted call on a shared
+            # machine must not decide it)
+            assert np.median(trace[:, 2]) > np.median(trace[:, 1])
         assert fmus.run(5, 6, h, 6, 4, rows) == (0, 6, 1)  # the last step is recorded whatever every is
         assert tuple(rows[0].tolist()) == fmus.row(6 * h)
         assert fmus.run(6, 20, h, 100, 1, rows[:3]) == (0, 9, 3)  # stops when the rows are full
