@@ -85,10 +85,15 @@ def test_simulate_prints_loading_and_stepping_apart_and_beta_in_degrees(packed_s
     rc = main(["simulate", packed_ssp, "--stop-time", "2", "--output-file", tmp_path / "r.csv"])
     out = capsys.readouterr().out.splitlines()
     assert rc == 0
-    match = re.fullmatch(r"scenario fig07: 2 s in steps of 0\.05 s \(40 steps\): loading ([\d.]+) s, stepping "
-                         r"([\d.]+) s \(wall time ([\d.]+) s\)", out[0])
+    match = re.fullmatch(r"scenario fig07: 2 s in steps of 0\.05 s \(40 steps\): loading ([\d.]+ m?s), stepping "
+                         r"([\d.]+ m?s) \(wall time ([\d.]+ m?s)\)", out[0])
     assert match, out[0]
-    loading, stepping, wall = map(float, match.groups())
+
+    def seconds(text: str) -> float:  # "1.23 s" or "4.1 ms" (below 0.1 s)
+        value, unit = text.split()
+        return float(value) * (1e-3 if unit == "ms" else 1.0)
+
+    loading, stepping, wall = map(seconds, match.groups())
     assert loading > 0 and stepping > 0 and loading + stepping <= wall + 0.011
     beta = np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=1, usecols=7)
     assert out[2] == f"max |beta| {math.degrees(np.max(np.abs(beta))):.2f} deg"

@@ -257,7 +257,7 @@ def test_outlier_scenario_rejects_every_spike_and_diverges_without_the_gate():
 @settings(max_examples=25, deadline=None)
 @given(period=st.sampled_from([0.0, 0.05, 0.1, 0.15, 0.3]), rate=st.floats(0.0, 2.0),
        mean=st.floats(0.05, 1.0), start=st.floats(0.0, 1.0), duration=st.floats(0.0, 1.0),
-       probability=st.floats(0.0, 0.5), magnitude=st.floats(0.0, 20.0), seed=st.integers(0, 2**31))
+       probability=st.floats(0.0, 0.5), magnitude=st.floats(0.0, 20.0), seed=st.integers(0, 2**31 - 1))  # the FMI Integer range
 def test_faults_change_the_measurement_only_and_hold_it_when_invalid(period, rate, mean, start, duration,
                                                                       probability, magnitude, seed):
     faults = {"altimeter_sample_period": period, "dropout_rate": rate, "dropout_mean_duration": mean,

@@ -69,14 +69,20 @@ def replacement_map(items: list[str]) -> dict:
     return out
 
 
+def duration(seconds: float) -> str:
+    """A wall time for the summary: ``1.23 s``, or ``4.1 ms`` below 0.1 s (a short or native run's stepping
+    is a few ms, which two decimals of a second would print as 0.00 s)."""
+    return f"{seconds:.2f} s" if seconds >= 0.1 else f"{1e3 * seconds:.1f} ms"
+
+
 def summary_lines(result) -> list[str]:
     """The run's summary from the recorder's running figures (the rows need not be kept)."""
     m = result.summary
     s = result.settings
     return [
         f"scenario {result.scenario or 'default'}: {s.stop_time:g} s in steps of {s.step_size:g} s "
-        f"({s.n_steps} steps): loading {result.load_time_s:.2f} s, stepping {result.step_time_s:.2f} s "
-        f"(wall time {result.wall_time_s:.2f} s)",
+        f"({s.n_steps} steps): loading {duration(result.load_time_s)}, stepping {duration(result.step_time_s)} "
+        f"(wall time {duration(result.wall_time_s)})",
         f"max |altitude error| {m.max_abs_altitude_error:.4f} m, RMS {m.rms_altitude_error:.4f} m, "
         f"final {m.final_altitude_error:+.4f} m",
         f"max |beta| {math.degrees(m.max_abs_beta):.2f} deg",
