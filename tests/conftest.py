@@ -100,3 +100,14 @@ def native_system_ssp(native_fmus, tmp_path_factory):
     out = tmp_path_factory.mktemp("system_native") / "system-native.ssp"
     return build_system_ssp(out, {c: native_fmus[c] for c in COMPONENTS}, repo / "ssp" / "SystemStructure.ssd",
                             repo / "ssp" / "scenarios")
+
+
+# Property tests draw the same examples on every run (a seed derived from each test's name): a CI run
+# cannot fail on a draw no earlier run made.  HYPOTHESIS_PROFILE=explore draws afresh each time.
+import os as _os  # noqa: E402
+
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+_hypothesis_settings.register_profile("ci", derandomize=True, print_blob=True)
+_hypothesis_settings.register_profile("explore", print_blob=True)
+_hypothesis_settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))
