@@ -68,3 +68,37 @@ def rows_or_collision(ssp, scenario: str, replace, extracted, out_file: Path):
         return pd.read_csv(out_file), None
     except CollisionError as exc:
         return pd.read_csv(str(out_file) + ".partial"), str(exc).split(" (")[0]
+
+
+#: fmi2Error and fmi3Error
+FMI_ERROR = 3
+
+
+class CheckedCalls:
+    """The FMI-misuse probes' checks, for a harness with ``messages``: ``[(status, category, text)]`` logged
+    by the instance (tests/test_fmi_misuse.py, tests/test_native_fmi_misuse.py)."""
+
+    messages: list
+
+    @staticmethod
+    def status(function, *args, **kwargs) -> int:
+        """The status of a call: 0 (OK) or what fmpy raised."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            function(*args, **kwargs)
+        except FMICallException as e:
+            return e.status
+        return 0
+
+    def refused(self, function, *args, pattern: str, **kwargs) -> str:
+        """The call gives Error with a logged error whose text matches ``pattern``; returns the text."""
+        before = len(self.messages)
+        status = self.status(function, *args, **kwargs)
+        assert status == FMI_ERROR, f"status {status}, messages {self.messages[before:]}"
+        new = self.messages[before:]
+        assert new, "no message logged"
+        level, category, text = new[-1]
+        assert level == FMI_ERROR and category == "logStatusError", new[-1]
+        assert re.search(pattern, text), f"{text!r} does not match {pattern!r}"
+        return text

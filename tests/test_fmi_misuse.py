@@ -27,17 +27,16 @@ import zlib
 from ctypes import byref
 from xml.etree import ElementTree
 
-import numpy as np
 import pytest
 from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
 from auv_cosim.parameters import make_controller, make_estimator, make_plant
+from native_helpers import FMI_ERROR, CheckedCalls
 
-H, RUN_STEPS, ERROR = 0.05, 30, 3
+H, RUN_STEPS = 0.05, 30
 
 
 # ---- the three components: a short run with varying inputs, and the library's outputs for it ---------------
@@ -110,7 +109,7 @@ def _route(_env, name, status, category, message):
 _LOGGER = fmi2CallbackLoggerTYPE(_route)
 
 
-class Instance:
+class Instance(CheckedCalls):
     """One FMI 2.0 co-simulation instance through fmpy, with the messages it logged."""
 
     def __init__(self, path, unzip_dir, guid=None, name="probe"):
@@ -164,25 +163,6 @@ class Instance:
             t += h
             rows.append(tuple(self.slave.getReal([self.vr[n] for n in outputs])))
         return rows
-
-    def status(self, function, *args, **kwargs) -> int:
-        try:
-            function(*args, **kwargs)
-        except FMICallException as e:
-            return e.status
-        return 0
-
-    def refused(self, function, *args, pattern: str, **kwargs) -> str:
-        """The call gives Error with a logged error whose text matches ``pattern``; returns the text."""
-        before = len(self.messages)
-        status = self.status(function, *args, **kwargs)
-        assert status == ERROR, f"status {status}, messages {self.messages[before:]}"
-        new = self.messages[before:]
-        assert new, "no message logged"
-        level, category, text = new[-1]
-        assert level == ERROR and category == "logStatusError", new[-1]
-        assert re.search(pattern, text), f"{text!r} does not match {pattern!r}"
-        return text
 
     def free(self):
         if self.instantiated:
@@ -349,7 +329,7 @@ def test_wrong_guid_and_model_exchange_give_null_with_a_message(make, case):
     fmu = make(guid="{00000000-0000-0000-0000-000000000000}", instantiate=False)
     with pytest.raises(Exception, match="Failed to instantiate"):
         fmu.instantiate()
-    assert fmu.messages and fmu.messages[-1][0] == ERROR, fmu.messages
+    assert fmu.messages and fmu.messages[-1][0] == FMI_ERROR, fmu.messages
     assert re.search(r"fmi2Instantiate: GUID \{0+-0+-0+-0+-0+\} is not this FMU's", fmu.messages[-1][2])
     me = make(instantiate=False)
     component = me.slave.fmi2Instantiate(me.slave.instanceName.encode(), 0, me.guid.encode(), b"file:///nonexistent",

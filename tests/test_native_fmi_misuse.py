@@ -30,17 +30,16 @@ from ctypes import byref
 
 import pytest
 from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE)
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 from fmpy.logging import addLoggerProxy
 
 from auv_cosim.parameters import make_controller
+from native_helpers import FMI_ERROR, CheckedCalls
 
 STEP, RUN_STEPS = 0.05, 50
 TOLERANCE = 1e-12
-ERROR = 3
 MAX_STATES = 8
 VERSIONS = (2, 3)
 
@@ -65,7 +64,7 @@ def reference(parameters: dict, steps: int = RUN_STEPS, step_sizes=None) -> list
     return _REFERENCE[key]
 
 
-class Native:
+class Native(CheckedCalls):
     """One instance of a native controller FMU (FMI 2.0 or 3.0) through fmpy, with the messages it logged.
 
     The type-generic names (set_real, get_int, ...) call the version's functions; ``status(...)``
@@ -188,25 +187,6 @@ class Native:
         return self.slave.deserializeFMUState(data)
 
     # ---- checking ------------------------------------------------------------------------------------
-    def status(self, function, *args, **kwargs) -> int:
-        try:
-            function(*args, **kwargs)
-        except FMICallException as e:
-            return e.status
-        return 0
-
-    def refused(self, function, *args, pattern: str, **kwargs) -> str:
-        """The call must give Error with a logged error whose text matches `pattern`; returns the text."""
-        before = len(self.messages)
-        status = self.status(function, *args, **kwargs)
-        assert status == ERROR, f"status {status}, messages {self.messages[before:]}"
-        new = self.messages[before:]
-        assert new, "no message logged"
-        level, category, text = new[-1]
-        assert level == ERROR and category == "logStatusError", new[-1]
-        assert re.search(pattern, text), f"{text!r} does not match {pattern!r}"
-        return text
-
     def fn(self, fmi2_name: str, fmi3_name: str) -> str:
         return fmi2_name if self.version == 2 else fmi3_name
 
@@ -381,7 +361,7 @@ def test_wrong_guid_or_token_gives_null(make):
     fmu = make(guid="{00000000-0000-0000-0000-000000000000}", instantiate=False)
     with pytest.raises(Exception, match="Failed to instantiate"):
         fmu.instantiate()
-    assert fmu.messages and fmu.messages[-1][0] == ERROR, fmu.messages
+    assert fmu.messages and fmu.messages[-1][0] == FMI_ERROR, fmu.messages
     pattern = (r"GUID \{0+-0+-0+-0+-0+\} is not this FMU's" if fmu.version == 2
                else r"the instantiationToken is not this binary's")
     assert re.search(pattern, fmu.messages[-1][2]), fmu.messages[-1]
@@ -402,7 +382,7 @@ def test_model_exchange_instantiation_gives_null(make):
                                                    callback)
         pattern = r"fmi3InstantiateModelExchange: co-simulation only"
     assert not component
-    assert fmu.messages and fmu.messages[-1][0] == ERROR and re.search(pattern, fmu.messages[-1][2]), fmu.messages
+    assert fmu.messages and fmu.messages[-1][0] == FMI_ERROR and re.search(pattern, fmu.messages[-1][2]), fmu.messages
 
 
 # ---- misuse: deserialisation ------------------------------------------------------------------------------
