@@ -161,6 +161,17 @@ def _warnings_as_lines(command: str):
         yield
 
 
+def exit_now(code: int) -> None:
+    """Flush, remove the unzipped FMUs (``os._exit`` runs no atexit handler) and exit with ``code`` at once,
+    skipping interpreter finalisation."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    master = sys.modules.get("orchestrator.master")
+    if master is not None:
+        master.remove_temporary_roots()
+    os._exit(code)
+
+
 def exit_now_if_fmus_loaded(code: int) -> None:
     """Exit with ``code`` skipping interpreter finalisation if pythonfmu FMUs were loaded; else return.
 
@@ -172,29 +183,19 @@ def exit_now_if_fmus_loaded(code: int) -> None:
     exit status the command chose.
     """
     if "pythonfmu" in sys.modules:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        master = sys.modules.get("orchestrator.master")
-        if master is not None:  # os._exit runs no atexit handler: remove the unzipped FMUs here
-            master.remove_temporary_roots()
-        os._exit(code)
+        exit_now(code)
 
 
 def run() -> None:
     """Console-script entry point of ``auv-cosim``.
 
-    After an interrupt (130, 143) the process leaves through ``os._exit`` as well: a Ctrl-C that lands
+    After an interrupt (130, 143) the process leaves through :func:`exit_now` as well: a Ctrl-C that lands
     while an extension module is being imported (numba's, at about 0.5 s) is reported and handled, but
     CPython's finalisation then sometimes ends the process by SIGINT itself (exit -2, not 130).
     """
     code = main()
-    if code in (130, 143) and "pythonfmu" not in sys.modules:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        master = sys.modules.get("orchestrator.master")
-        if master is not None:
-            master.remove_temporary_roots()
-        os._exit(code)
+    if code in (130, 143):
+        exit_now(code)
     exit_now_if_fmus_loaded(code)
     sys.exit(code)
 
