@@ -226,7 +226,9 @@ def parameter_list(system, scenarios: dict, scenario: str | None, start_values) 
             raise UserError(f"unknown scenario {scenario!r}; known scenarios: {known}")
         name, params = scenario, list(scenarios[scenario].parameters)
     pairs = start_values.items() if hasattr(start_values, "items") else (start_values or ())
-    params += [Parameter(str(n), None, v if isinstance(v, str) else repr(v), "--start-values") for n, v in pairs]
+    # a number stays a number (convert() takes it as is): a sweep gives every parameter of every run,
+    # about 200, and their repr and parsing back were a good part of a native run's time
+    params += [Parameter(str(n), None, v if _text_or_number(v) else repr(v), "--start-values") for n, v in pairs]
     components = [c.name for c in system.components]
     for p in params:
         component, dot, rest = p.name.partition(".")
@@ -236,6 +238,10 @@ def parameter_list(system, scenarios: dict, scenario: str | None, start_values) 
             raise UserError(f"{p.origin}: parameter {p.name!r} is not <component>.<parameter> with component "
                             f"one of {', '.join(components)}, nor a bare <parameter> (every component that has it)")
     return name, params
+
+
+def _text_or_number(value) -> bool:
+    return isinstance(value, str) or (isinstance(value, (int, float)) and not isinstance(value, bool))
 
 
 def expand_bare_names(params: list, types: dict) -> list:
@@ -285,8 +291,8 @@ def speed_disagreement(values: dict, defaults: dict) -> str | None:
             "to change the operating speed")
 
 
-def convert(text: str, fmi_type: str, label: str):
-    """A parameter's text converted to its FMI type, or a :class:`UserError` naming it."""
+def convert(text, fmi_type: str, label: str):
+    """A parameter's text (or number) converted to its FMI type, or a :class:`UserError` naming it."""
     try:
         if fmi_type == "Real":
             value = float(text)
@@ -606,9 +612,11 @@ class ExtractedFmus:
         self._root = root
         self._entries: dict = {}
         #: ``keep_loaded``: a run's freed FMU instances go back to :meth:`slave`'s pool, their shared
-        #: library kept loaded, for the next run (see :meth:`slave`)
+        #: library kept loaded, for the next run (see :meth:`slave`); a compiled FMU's instance is reset
+        #: instead of freed and goes to :meth:`reset_instance`'s pool
         self.keep_loaded = keep_loaded
         self._loaded: dict = {}
+        self._reset: dict = {}
 
     def get(self, path: str) -> tuple:
         """(model description, unzip directory) of the FMU at ``path``; :class:`UserError` for a broken FMU."""
@@ -668,17 +676,39 @@ class ExtractedFmus:
         return FMU2Slave(guid=description.guid, unzipDirectory=unzipdir,
                          modelIdentifier=description.coSimulation.modelIdentifier, instanceName=instance_name)
 
-    def release(self, fmu, reusable: bool) -> None:
+    def reset_instance(self, unzipdir: str, instance_name: str):
+        """``(fmu, callbacks)``: an instance a finished run reset (:meth:`release`), in the state
+        fmi2Instantiate leaves (FMI 2.0, fmi2Reset), with the callbacks it was instantiated with; or None.
+
+        The native plant's instance holds its CSV floor's table (about 5 MB): instantiated anew for
+        every run it was 0.8 ms of a sweep's 9 ms run on the native FMUs, mostly the zeroing of that
+        memory, where fmi2Reset sets the start values again and leaves the table's memory as it is.
+        """
+        pooled = self._reset.get((unzipdir, instance_name))
+        return pooled.pop() if pooled else None
+
+    def release(self, fmu, reusable: bool, callbacks=None, resettable: bool = False) -> None:
         """Free ``fmu``'s instance; keep its library loaded for :meth:`slave` when pooling and ``reusable``.
 
+        With ``resettable`` (a compiled FMU whose run ended without an error) and pooling, the
+        instance is reset instead, kept with its ``callbacks`` for :meth:`reset_instance`; an FMU
+        whose fmi2Reset fails is freed.  pythonfmu FMUs are always freed: fmi2Reset gives them back
+        their Python object's own reset, not a new instance.
         Not reusable: after fmi2Fatal (FMI: the FMU may no longer be used) nothing more is called; a
         fresh :meth:`slave` reloads the library.
         """
         if not reusable:
             return
         if self.keep_loaded:
+            key = (fmu.unzipDirectory, fmu.instanceName)
+            if resettable and callbacks is not None:
+                from fmpy.fmi2 import fmi2OK
+
+                if fmu.fmi2Reset(fmu.component) == fmi2OK:
+                    self._reset.setdefault(key, []).append((fmu, callbacks))
+                    return
             fmu.fmi2FreeInstance(fmu.component)
-            self._loaded.setdefault((fmu.unzipDirectory, fmu.instanceName), []).append(fmu)
+            self._loaded.setdefault(key, []).append(fmu)
         else:
             fmu.freeInstance()  # and the library
 
@@ -785,22 +815,28 @@ class FmuSystem:
                 if v is None or v.type != "Real" or v.causality != "output":
                     raise UserError(f"{c.source} has no Real output {variable!r} (recorded by the master)")
             log = _LOGS[c.name] = FmuLog()
-            callbacks = fmi2CallbackFunctions()
-            callbacks.logger = _routing_logger(fmi2CallbackLoggerTYPE)
-            callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            addLoggerProxy(byref(callbacks))
-            fmu = self.extracted.slave(md, self.unzipdirs[c.name], c.name)
+            python_fmu = (md.generationTool or "").startswith("PythonFMU")
+            reset = None if python_fmu else self.extracted.reset_instance(self.unzipdirs[c.name], c.name)
+            if reset is not None:
+                fmu, callbacks = reset
+            else:
+                callbacks = fmi2CallbackFunctions()
+                callbacks.logger = _routing_logger(fmi2CallbackLoggerTYPE)
+                callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+                callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+                addLoggerProxy(byref(callbacks))
+                fmu = self.extracted.slave(md, self.unzipdirs[c.name], c.name)
             inputs = [k for k in system.connections if k.end_element == c.name]
             slave = _Slave(c.name, fmu, log, callbacks,
                            in_vrs=[variables[k.end_connector].valueReference for k in inputs],
                            in_src=[slot[(k.start_element, k.start_connector)] for k in inputs],
                            out_vrs=[variables[v].valueReference for v in wanted[c.name]],
                            out_lo=lo, out_hi=lo + len(wanted[c.name]),
-                           python_fmu=(md.generationTool or "").startswith("PythonFMU"))
+                           python_fmu=python_fmu)
             lo = slave.out_hi
-            # loggingOn: pythonfmu forwards the FMU's messages only then; kept for the error messages.
-            self._call(slave, "instantiate", fmu.instantiate, callbacks=callbacks, loggingOn=True)
+            if reset is None:
+                # loggingOn: pythonfmu forwards the FMU's messages only then; kept for the error messages.
+                self._call(slave, "instantiate", fmu.instantiate, callbacks=callbacks, loggingOn=True)
             self.slaves.append(slave)
             self._call(slave, "setupExperiment", fmu.setupExperiment, startTime=0.0, stopTime=stop_time)
             self._call(slave, "set parameters", _set_values, fmu, variables, values.get(c.name, {}))
@@ -1024,7 +1060,8 @@ class FmuSystem:
             except Exception:
                 pass
             try:
-                self.extracted.release(s.fmu, reusable=not fatal)
+                self.extracted.release(s.fmu, reusable=not fatal, callbacks=s.callbacks,
+                                       resettable=self.failed is None and not s.python_fmu)
             except Exception:
                 pass
         self.slaves = []

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import functools
 import os
 import threading
@@ -150,14 +151,15 @@ _CHECKED: collections.OrderedDict = collections.OrderedDict()
 
 
 def file_version(path: str) -> tuple | None:
-    """What identifies one version of the file at ``path``: real path, device, inode, type, size,
-    modification and change times (a rewrite, a ``touch`` or a rename over it changes one of them);
-    None when it cannot be read."""
+    """What identifies one version of the file at ``path``: absolute path, device, inode, type, size,
+    modification and change times (a rewrite, a ``touch`` or a rename over it changes one of them;
+    a symbolic link pointed elsewhere, the device and inode); None when it cannot be read."""
     try:
         st = os.stat(path)
     except (OSError, ValueError):
         return None
-    return (os.path.realpath(path), st.st_dev, st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    # not realpath: its lstat of every component of the path was most of a cache hit's cost
+    return (os.path.abspath(path), st.st_dev, st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
 def _checked(path: str, kind: str, read):
@@ -250,14 +252,48 @@ def _bindings(element, directory: str, ssd_path: str, prefix_of_element: str):
     return params, sources, set_names
 
 
+#: SSD path -> (the versions of the SSD and its bound SSV files, the SystemDescription read from them).
+_SYSTEMS: collections.OrderedDict = collections.OrderedDict()
+
+
 def read_ssd(directory: str) -> SystemDescription:
     """Read and check ``SystemStructure.ssd`` in ``directory`` (an extracted SSP).
 
     Checks the SSP 1.0 schema, the flat-system subset, component and connector
     names of every connection, and the bound SSV files.  Variables inside the
     FMUs are checked by the master (:func:`orchestrator.master.check_connections`).
+    Read once per version of the SSD and its SSV files in a process (a sweep's
+    runs read the same SSP); each call returns its own copy, which the caller
+    may change (``--replace``).
     """
     path = os.path.join(directory, SSD_NAME)
+    cached = _SYSTEMS.get(path)
+    if cached is not None and cached[0] == _system_versions(path, cached[1]):
+        _SYSTEMS.move_to_end(path)
+        return _copy_of(cached[1])
+    before = file_version(path)
+    system = _read_ssd(directory, path)
+    versions = _system_versions(path, system)
+    if before is not None and versions[0] == before and None not in versions:  # not changed while read
+        _SYSTEMS[path] = (versions, system)
+        while len(_SYSTEMS) > CACHED_FILES:
+            _SYSTEMS.popitem(last=False)
+        return _copy_of(system)
+    return system
+
+
+def _system_versions(path: str, system: SystemDescription) -> tuple:
+    sources = sorted(system.binding_sources)
+    return (file_version(path),) + tuple(file_version(os.path.join(system.directory, s)) for s in sources)
+
+
+def _copy_of(system: SystemDescription) -> SystemDescription:
+    return dataclasses.replace(system, components=list(system.components), connections=list(system.connections),
+                               bindings=list(system.bindings), binding_sources=set(system.binding_sources),
+                               replaced=dict(system.replaced))
+
+
+def _read_ssd(directory: str, path: str) -> SystemDescription:
     root = _checked(path, "ssd", _read_checked_ssd)
     system = root.find("ssd:System", NS)
     if system.find("ssd:Elements/ssd:System", NS) is not None:

@@ -472,7 +472,8 @@ class ResultTable:
 
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
         # pandas and pyarrow are imported here, before the runs: imported at the first flush they took ~0.5 s
-        # of CPU from the workers while the runs were going (2 workers and this process on 2 cores).
+        # of CPU from the workers while the runs were going (2 workers and this process on 2 cores).  pandas
+        # because pyarrow imports it at its first conversion of Python values when it is installed.
         import pandas  # noqa: F401
         import pyarrow.parquet  # noqa: F401
 
@@ -521,20 +522,28 @@ class ResultTable:
 
     def flush(self) -> None:
         """Write the table now (if anything changed since the last write)."""
-        import pandas as pd
+        import pyarrow.parquet as pq
 
         if not self._dirty:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        frame = pd.DataFrame(self.rows)
-        write_atomically(self.path, lambda tmp: frame.to_parquet(tmp, engine="pyarrow", index=False))
+        table = rows_table(self.rows)
+        write_atomically(self.path, lambda tmp: pq.write_table(table, tmp))
         self._dirty = False
         self._last_flush = time.monotonic()
 
     def frame(self):
-        import pandas as pd
+        """The rows as a pandas DataFrame, the columns and missing values as the file has them."""
+        return rows_table(self.rows).to_pandas()
 
-        return pd.DataFrame(self.rows)
+
+def rows_table(rows: list[dict]):
+    """``rows`` as a pyarrow Table: the union of their columns in first-seen order, a column's type
+    inferred from all its values, a missing value or NaN stored as null (as pandas' ``to_parquet`` does)."""
+    import pyarrow as pa
+
+    names = list(dict.fromkeys(name for row in rows for name in row))
+    return pa.table({name: pa.array([row.get(name) for row in rows], from_pandas=True) for name in names})
 
 
 # --------------------------------------------------------------------------- execution

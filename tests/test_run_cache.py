@@ -83,3 +83,38 @@ def test_an_edited_ssv_of_an_ssp_directory_is_read_again(packed_ssp, tmp_path):
             assert "fig07.ssv" in str(exc) and "not well-formed" in str(exc)
         else:
             raise AssertionError("the broken SSV was not refused")
+
+
+def test_reset_native_instances_run_as_fresh_ones(native_system_ssp, tmp_path, monkeypatch):
+    # A process that keeps its FMUs loaded resets a compiled FMU's instance after a run (fmi2Reset) and
+    # instantiates nothing for the next one: each run equals the same run on fresh instances, bit for bit,
+    # whatever the run before it set (a CSV floor, noise, another estimator mode, an error).
+    floor = tmp_path / "floor.csv"
+    x = np.linspace(-50.0, 400.0, 300)
+    floor.write_text("x,z\n" + "".join(f"{a!r},{-0.2 * a + 3.0 * np.sin(a / 30.0)!r}\n" for a in x))
+    runs = [("fig07", {}),
+            ("fig09", {"plant.seabed_kind": "csv", "plant.csv_path": str(floor)}),
+            ("fig08", {"plant.noise_std": 0.03, "plant.seed": 11}),
+            ("fig03", {}),
+            ("fig07", {"controller.R_c": -1.0}),  # refused at initialisation
+            ("fig07", {})]
+    shared = ExtractedFmus(keep_loaded=True)
+    instantiated = _counting(monkeypatch, fmpy.fmi2.FMU2Slave, "instantiate")
+    reused = []
+    for scenario, values in runs:
+        try:
+            reused.append(run_ssp(native_system_ssp, scenario=scenario, start_values=values, stop_time=8.0,
+                                  progress=False, extracted=shared))
+        except master.UserError as exc:
+            reused.append(str(exc))
+    assert len(instantiated) == 3  # the first run's three; fmi2Reset also leaves the Error state (FMI 2.0)
+    for (scenario, values), first in zip(runs, reused):
+        try:
+            fresh = run_ssp(native_system_ssp, scenario=scenario, start_values=values, stop_time=8.0,
+                            progress=False, extracted=ExtractedFmus())
+        except master.UserError as exc:
+            assert first == str(exc)
+            continue
+        assert first.summary.rows == fresh.summary.rows == 161
+        for name in master.COLUMNS:
+            np.testing.assert_array_equal(first[name], fresh[name], err_msg=f"{scenario} {values} {name}")
