@@ -102,6 +102,9 @@ def main(argv=None) -> int:
     parser.add_argument("--step", type=float, default=0.05)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sweep-runs", type=int, default=1000)
+    parser.add_argument("--native-sweeps", type=int, default=3,
+                        help="sweeps on system-native.ssp, around the one on system.ssp; their median is compared")
+    parser.add_argument("--sweep-only", action="store_true", help="only the sweeps, not the per-step rows")
     parser.add_argument("--quick", action="store_true", help="2 rounds, a 100-run sweep")
     cfg = parser.parse_args(argv)
     if cfg.quick:
@@ -118,37 +121,55 @@ def main(argv=None) -> int:
     for key, value in machine().items():
         print(f"  {key}: {value}")
     with tempfile.TemporaryDirectory(prefix="auv_native_bench_") as tmp:
-        floor = floor_ssp(Path(tmp))
-        cases = {"master pythonfmu": cfg.python_ssp, "master native": cfg.native_ssp, "master floor": floor}
-        samples = {label: [] for label in cases}
-        others = {}
-        for _round in range(cfg.rounds):
-            for label, ssp in cases.items():
-                samples[label].append(per_step_us(master_row(ssp, cfg)))
-            for label, row in other_masters(cfg.native_ssp, cfg).items():
-                others.setdefault(label, []).append(row)
-        median = {label: float(np.median(values)) for label, values in samples.items()}
-        print(f"\n{'case':22s} {'us/step':>10s} {'min':>10s} {'max':>10s}")
-        for label, values in samples.items():
-            print(f"{label:22s} {median[label]:10.2f} {min(values):10.2f} {max(values):10.2f}")
-        for label, rows in others.items():
-            good = [per_step_us(r) for r in rows if "error" not in r]
-            if good:
-                print(f"{label:22s} {np.median(good):10.2f} {min(good):10.2f} {max(good):10.2f}")
-            else:
-                print(f"{label:22s} {rows[0]['error']}")
-        speedup = median["master pythonfmu"] / median["master native"]
-        over_floor = median["master native"] / median["master floor"]
-        print(f"\nmaster: native {speedup:.1f}x faster per macro step than pythonfmu (goal >= 20x); "
-              f"native / floor {over_floor:.2f} (goal <= 3)")
-        times = {}
-        for label, ssp in (("system.ssp", cfg.python_ssp), ("system-native.ssp", cfg.native_ssp)):
-            seconds, summary = sweep_seconds(ssp, cfg.sweep_runs, Path(tmp) / f"{label}.parquet")
-            times[label] = seconds
-            print(f"sweep {cfg.sweep_runs} runs on {label}: {seconds:.1f} s  {summary}")
-        print(f"sweep: system-native.ssp {times['system.ssp'] / times['system-native.ssp']:.1f}x faster "
-              "(goal >= 10x)")
+        if not cfg.sweep_only:
+            master_rows(cfg, Path(tmp))
+        sweeps(cfg, Path(tmp))
     return 0
+
+
+def master_rows(cfg, tmp: Path) -> None:
+    """The per-macro-step rows: our master over pythonfmu, native and do-nothing FMUs; the other masters."""
+    floor = floor_ssp(tmp)
+    cases = {"master pythonfmu": cfg.python_ssp, "master native": cfg.native_ssp, "master floor": floor}
+    samples = {label: [] for label in cases}
+    others = {}
+    for _round in range(cfg.rounds):
+        for label, ssp in cases.items():
+            samples[label].append(per_step_us(master_row(ssp, cfg)))
+        for label, row in other_masters(cfg.native_ssp, cfg).items():
+            others.setdefault(label, []).append(row)
+    median = {label: float(np.median(values)) for label, values in samples.items()}
+    print(f"\n{'case':22s} {'us/step':>10s} {'min':>10s} {'max':>10s}")
+    for label, values in samples.items():
+        print(f"{label:22s} {median[label]:10.2f} {min(values):10.2f} {max(values):10.2f}")
+    for label, rows in others.items():
+        good = [per_step_us(r) for r in rows if "error" not in r]
+        if good:
+            print(f"{label:22s} {np.median(good):10.2f} {min(good):10.2f} {max(good):10.2f}")
+        else:
+            print(f"{label:22s} {rows[0]['error']}")
+    speedup = median["master pythonfmu"] / median["master native"]
+    over_floor = median["master native"] / median["master floor"]
+    print(f"\nmaster: native {speedup:.1f}x faster per macro step than pythonfmu (goal >= 20x); "
+          f"native / floor {over_floor:.2f} (goal <= 3)")
+
+
+def sweeps(cfg, tmp: Path) -> None:
+    """The Monte Carlo sweep as a whole command: once on system.ssp, ``--native-sweeps`` times on
+    system-native.ssp (the first before it, the others after; a 10 s command is more exposed to a noisy
+    neighbour than a 95 s one, so the median of the native ones is compared)."""
+    runs = max(1, cfg.native_sweeps)
+    order = [("system-native.ssp", cfg.native_ssp), ("system.ssp", cfg.python_ssp)]
+    order += [("system-native.ssp", cfg.native_ssp)] * (runs - 1)
+    times: dict = {}
+    for i, (label, ssp) in enumerate(order):
+        seconds, summary = sweep_seconds(ssp, cfg.sweep_runs, tmp / f"{label}.{i}.parquet")
+        times.setdefault(label, []).append(seconds)
+        print(f"sweep {cfg.sweep_runs} runs on {label}: {seconds:.1f} s  {summary}")
+    native = float(np.median(times["system-native.ssp"]))
+    listed = ", ".join(f"{t:.1f}" for t in times["system-native.ssp"])
+    print(f"sweep: system-native.ssp {times['system.ssp'][0] / native:.1f}x faster (goal >= 10x): "
+          f"{times['system.ssp'][0]:.1f} s against the median of {listed} s")
 
 
 if __name__ == "__main__":

@@ -695,8 +695,14 @@ def _run_on_dask(todo, record, workers, scheduler, timing, start_method=None, ru
 #: (2,000 steps each), about 1 s of co-simulation on one core of the benchmark machine.
 TASK_STEPS = 20_000
 
+#: The same for an SSP whose FMUs are all compiled (no pythonfmu FMU, e.g. ``system-native.ssp``): a
+#: macro step there is about 5 us against 50-70 us, so 100 headline runs are again about 1 s.  With ten
+#: runs per task (TASK_STEPS) a 1,000-run native sweep spent 6.0-6.3 s in its runs against 4.8-5.0 s
+#: with 100, on 2 workers (docs/benchmarks.md): Dask's cost per task was as much as two runs.
+COMPILED_TASK_STEPS = 200_000
 
-def default_runs_per_task(n_runs: int, n_threads: int, steps_per_run: int) -> int:
+
+def default_runs_per_task(n_runs: int, n_threads: int, steps_per_run: int, task_steps: int = TASK_STEPS) -> int:
     """Runs per Dask task: enough to amortise Dask's cost per task, few enough to balance the workers.
 
     Each task costs the scheduler, the worker and the client a handful of
@@ -707,12 +713,33 @@ def default_runs_per_task(n_runs: int, n_threads: int, steps_per_run: int) -> in
     one run per task, 1.83x with two, 1.89x with four (docs/benchmarks.md).
     So a task holds ``ceil(n_runs / (2 n_threads))`` runs (each worker
     thread still gets two tasks or more, which keeps them balanced when the
-    runs differ in length), but at most :data:`TASK_STEPS` macro steps (a
+    runs differ in length), but at most ``task_steps`` macro steps (a
     task is the unit of progress: its rows arrive, and survive a Ctrl-C,
-    when it ends), and at least one run.
+    when it ends; :data:`TASK_STEPS`, or :data:`COMPILED_TASK_STEPS` for
+    compiled FMUs), and at least one run.
     """
     share = math.ceil(n_runs / (2 * max(1, n_threads)))
-    return max(1, min(share, TASK_STEPS // max(1, steps_per_run)))
+    return max(1, min(share, task_steps // max(1, steps_per_run)))
+
+
+def compiled_fmus_only(spec: RunSpec) -> bool:
+    """True when ``spec`` is a co-simulation whose SSP holds no pythonfmu FMU (each is compiled code):
+    :func:`default_runs_per_task` then packs :data:`COMPILED_TASK_STEPS` macro steps in a task.  False
+    for a monolithic run, and for an SSP that cannot be read (its runs report why)."""
+    if spec.monolithic:
+        return False
+    from .master import read_ssd
+    from .ssp_files import reported_as
+
+    try:
+        extracted = _extracted_fmus()
+        directory = extracted.ssp(spec.ssp_path)
+        with reported_as(spec.ssp_path, directory):
+            system = read_ssd(directory)
+            descriptions = [extracted.get(system.fmu_path(c))[0] for c in system.components]
+    except Exception:  # noqa: BLE001 - a broken SSP shows up in the runs' rows, with their errors
+        return False
+    return all(not (md.generationTool or "").startswith("PythonFMU") for md in descriptions)
 
 
 def run_batch(specs: list[RunSpec]) -> list[dict]:
@@ -800,7 +827,8 @@ def _submit_and_collect(client, todo, record, timing, runs_per_task=None):
         timing["execute_started"] = time.perf_counter()
         if runs_per_task is None:
             steps = max(round(s.stop_time / s.step) for s in todo)
-            runs_per_task = default_runs_per_task(len(todo), sum(client.nthreads().values()), steps)
+            task_steps = COMPILED_TASK_STEPS if compiled_fmus_only(todo[0]) else TASK_STEPS
+            runs_per_task = default_runs_per_task(len(todo), sum(client.nthreads().values()), steps, task_steps)
         by_key = {}
         futures = []
         for first in range(0, len(todo), runs_per_task):

@@ -134,6 +134,18 @@ def test_runs_per_task_balances_threads_and_bounds_the_task(n_runs, n_threads, s
     assert sweep.default_runs_per_task(n_runs, n_threads, steps) == expected
 
 
+def test_compiled_fmus_take_more_runs_per_task(packed_ssp, native_system_ssp):
+    def spec(ssp, monolithic=False):
+        return sweep.make_specs("fig07", [{}], 1.0, 0.05, monolithic, ssp)[0]
+
+    assert sweep.compiled_fmus_only(spec(native_system_ssp))
+    assert not sweep.compiled_fmus_only(spec(packed_ssp))  # pythonfmu FMUs
+    assert not sweep.compiled_fmus_only(spec(native_system_ssp, monolithic=True))  # the in-process Python loop
+    # the 1,000-run native sweep: 100 headline runs per task (10 with pythonfmu), still two tasks per thread
+    assert sweep.default_runs_per_task(1000, 2, 2000, sweep.COMPILED_TASK_STEPS) == 100
+    assert sweep.default_runs_per_task(16, 2, 2000, sweep.COMPILED_TASK_STEPS) == 4
+
+
 @pytest.mark.slow
 def test_batched_tasks_record_each_run_with_its_own_status(tmp_path):
     # Two runs per task: the failing run (R_c = -1) shares its task with a good one; each gets its own row.
