@@ -471,10 +471,9 @@ class ResultTable:
     """
 
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
-        # pandas and pyarrow are imported here, before the runs: imported at the first flush they took ~0.5 s
-        # of CPU from the workers while the runs were going (2 workers and this process on 2 cores).  pandas
-        # because pyarrow imports it at its first conversion of Python values when it is installed.
-        import pandas  # noqa: F401
+        # pyarrow is imported here, before the runs: imported at the first flush it took CPU from the workers
+        # while the runs were going (2 workers and this process on 2 cores).  Not pandas: see rows_table.
+        import pyarrow.json  # noqa: F401
         import pyarrow.parquet  # noqa: F401
 
         self.path = Path(path)
@@ -539,11 +538,34 @@ class ResultTable:
 
 def rows_table(rows: list[dict]):
     """``rows`` as a pyarrow Table: the union of their columns in first-seen order, a column's type
-    inferred from all its values, a missing value or NaN stored as null (as pandas' ``to_parquet`` does)."""
-    import pyarrow as pa
+    inferred from all its values (an integer column with a float becomes float64), a missing value or
+    NaN stored as null (as pandas' ``to_parquet`` does).
 
-    names = list(dict.fromkeys(name for row in rows for name in row))
-    return pa.table({name: pa.array([row.get(name) for row in rows], from_pandas=True) for name in names})
+    Parsed by pyarrow's JSON reader from one line of JSON per row: pyarrow's conversion of Python
+    values imports pandas when it is installed, 0.45 s of every sweep command (of 7 s for 1,000 runs on
+    the native FMUs).  Rows JSON cannot hold as they are (an infinite metric, a column of strings and
+    numbers) go through that conversion instead.
+    """
+    import json
+
+    import pyarrow as pa
+    import pyarrow.json
+
+    def plain(value):
+        if isinstance(value, np.generic):
+            value = value.item()
+        return None if isinstance(value, float) and value != value else value
+
+    if not rows:
+        return pa.table({})
+    try:
+        text = "\n".join(json.dumps({k: plain(v) for k, v in row.items()}, allow_nan=False) for row in rows)
+        data = text.encode()
+        options = pyarrow.json.ReadOptions(block_size=len(data) + 1)  # one block: types inferred from every row
+        return pyarrow.json.read_json(pa.BufferReader(data), read_options=options)
+    except (TypeError, ValueError, pa.ArrowException):
+        names = list(dict.fromkeys(name for row in rows for name in row))
+        return pa.table({name: pa.array([row.get(name) for row in rows], from_pandas=True) for name in names})
 
 
 # --------------------------------------------------------------------------- execution

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import math
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -321,3 +327,23 @@ def test_serial_sweep_freezes_the_long_lived_objects_only_while_it_runs(monkeypa
     assert counts["ok"] == 2
     assert len(frozen_during) == 2 and min(frozen_during) > 10_000  # the imports' objects, frozen
     assert gc.get_freeze_count() == before
+
+
+def test_rows_table_keeps_every_double_and_the_types_without_pandas():
+    # The table's rows go through pyarrow's JSON reader: doubles bit for bit, an integer column with a float
+    # a float64 column, NaN null; an infinite value (JSON has none) through pyarrow's own conversion.
+    rng = np.random.default_rng(1)
+    values = np.concatenate([rng.normal(size=2000) * 10.0 ** rng.integers(-300, 300, 2000),
+                             [5e-324, 1.7976931348623157e308, -0.0, 0.1]])
+    table = sweep.rows_table([{"v": float(v), "n": i, "mixed": i if i % 2 else i + 0.5} for i, v in enumerate(values)])
+    back = np.array(table.column("v").to_pylist())
+    assert np.array_equal(back.view(np.int64), values.view(np.int64))
+    assert [str(table.schema.field(k).type) for k in ("v", "n", "mixed")] == ["double", "int64", "double"]
+    assert sweep.rows_table([{"a": np.float64(math.nan)}, {"a": 2.0}]).column("a").to_pylist() == [None, 2.0]
+    assert sweep.rows_table([{"a": math.inf}, {"a": 1.0}]).column("a").to_pylist() == [math.inf, 1.0]
+    code = ("import sys; from orchestrator import sweep; t = sweep.ResultTable(sys.argv[1]);"
+            "t.add({'run_id': 'a', 'status': 'ok', 'x': 1.5}); t.flush(); print('pandas' in sys.modules)")
+    with tempfile.TemporaryDirectory() as tmp:
+        done = subprocess.run([sys.executable, "-c", code, f"{tmp}/t.parquet"], capture_output=True, text=True,
+                              cwd=Path(__file__).resolve().parent.parent, check=True)
+    assert done.stdout.strip() == "False"  # 0.45 s of every sweep command
