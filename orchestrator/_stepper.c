@@ -41,7 +41,7 @@
  *   rows: a C-contiguous float64 array (max_rows, 1 + n_record); trace: None
  *   or (k_stop - k_first, 4) float64, per step its start (CLOCK_MONOTONIC,
  *   time.perf_counter's clock on Linux) and its seconds in fmi2SetReal,
- *   fmi2DoStep and fmi2GetReal.
+ *   fmi2DoStep and fmi2GetReal; the plan's seconds sum those only when traced.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -75,28 +75,30 @@ static double now(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* One macro step; returns 0 (every buffer value finite), 1 (a NaN or Inf) or the refusal code >= 16. */
+/* One macro step; returns 0 (every buffer value finite), 1 (a NaN or Inf) or the refusal code >= 16.
+ * seconds: NULL, or where the time inside each of the three functions is summed.  Timed only when asked
+ * for: the 18 clock reads of a step of three FMUs were 0.6 us of the 3.3 us of a step over the native FMUs. */
 static long macro_step(slave_t* plan, long n_slaves, double* buffer, long n_buffer, double t, double h,
                        double* seconds)
 {
     for (long k = 0; k < n_slaves; k++) {
         slave_t* s = &plan[k];
-        double started;
+        double started = 0.0;
         int status;
         if (s->n_in) {
             for (size_t i = 0; i < s->n_in; i++) s->in_values[i] = buffer[s->in_src[i]];
-            started = now();
+            if (seconds) started = now();
             status = s->set_real(s->component, s->in_vrs, s->n_in, s->in_values);
-            seconds[0] += now() - started;
+            if (seconds) seconds[0] += now() - started;
             if (status > 1) return 16 + 8 * (3 * k + 0) + status;
         }
-        started = now();
+        if (seconds) started = now();
         status = s->do_step(s->component, t, h, 1);
-        seconds[1] += now() - started;
+        if (seconds) seconds[1] += now() - started;
         if (status > 1) return 16 + 8 * (3 * k + 1) + status;
-        started = now();
+        if (seconds) started = now();
         status = s->get_real(s->component, s->out_vrs, s->n_out, buffer + s->out_lo);
-        seconds[2] += now() - started;
+        if (seconds) seconds[2] += now() - started;
         if (status > 1) return 16 + 8 * (3 * k + 2) + status;
     }
     for (long i = 0; i < n_buffer; i++) {
@@ -166,7 +168,7 @@ static PyObject* run(PyObject* self, PyObject* const* args, Py_ssize_t nargs)
     while (k < k_stop) {
         double started = trace ? now() : 0.0;
         double before[3] = {r->seconds[0], r->seconds[1], r->seconds[2]};
-        code = macro_step(r->plan, r->n_slaves, r->buffer, r->n_buffer, (double)k * h, h, r->seconds);
+        code = macro_step(r->plan, r->n_slaves, r->buffer, r->n_buffer, (double)k * h, h, trace ? r->seconds : NULL);
         if (trace) {
             double* entry = trace + 4 * (k - k_first);
             entry[0] = started;

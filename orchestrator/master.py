@@ -87,7 +87,8 @@ class RunResult(dict):
     parameters: dict | None = None  #: {component: {name: value}} as applied (overrides only)
     summary = None  #: :class:`orchestrator.recording.RunSummary` of the recorded rows
     #: co-simulation: {"stepper": "c" or "python", "fmi2SetReal"/"fmi2DoStep"/"fmi2GetReal": wall time (s) inside
-    #: those calls over the stepping loop (measured by the C step; 0.0 with the Python step)}
+    #: those calls over the stepping loop (measured by the C step when :meth:`FmuSystem.run` is traced, as the
+    #: benchmarks do; else 0.0: the clock reads were a sixth of a step over native FMUs)}
     fmi_time_s: dict | None = None
     #: one-line warnings about the run's parameters (also issued as :class:`orchestrator.errors.ParameterWarning`)
     warnings: list = []

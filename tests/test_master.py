@@ -95,9 +95,21 @@ def test_c_step_and_python_step_give_the_same_run(packed_ssp, monkeypatch):
     assert c_run.fmi_time_s["stepper"] == "c" and python_run.fmi_time_s["stepper"] == "python"
     assert len(c_run["time"]) == 101
     assert _max_diff(c_run, python_run) == 0.0
-    # the C step sums the time inside each FMI function: all of it inside the run, doStep the largest
-    inside = c_run.fmi_time_s
-    assert 0.0 < inside["fmi2SetReal"] < inside["fmi2DoStep"] < c_run.wall_time_s
+    # untraced, the C step reads no clock; traced (the benchmarks), it sums the time inside each FMI
+    # function: all of it inside the run, doStep the largest
+    assert [c_run.fmi_time_s[f] for f in master.STEP_FUNCTIONS] == [0.0, 0.0, 0.0]
+    monkeypatch.delenv(master.STEPPER_VARIABLE)
+    untraced_run = master.FmuSystem.run
+
+    def traced_run(self, k_first, k_stop, h, n_steps, every, rows, trace=None):
+        return untraced_run(self, k_first, k_stop, h, n_steps, every, rows, np.zeros((k_stop - k_first, 4)))
+
+    monkeypatch.setattr(master.FmuSystem, "run", traced_run)
+    traced = run_ssp(str(packed_ssp), scenario="fig07", stop_time=5.0, progress=False)
+    assert _max_diff(c_run, traced) == 0.0
+    inside = traced.fmi_time_s
+    assert inside["stepper"] == "c"
+    assert 0.0 < inside["fmi2SetReal"] < inside["fmi2DoStep"] < traced.wall_time_s
     assert 0.0 < inside["fmi2GetReal"] < inside["fmi2DoStep"]
 
 
