@@ -15,8 +15,9 @@ Runs, in one process and one invocation (each part alone with ``--only``):
 * ``memory``     peak RSS of a 1-hour vs a 100 s run, each in its own subprocess
 * ``sweep``      16-run sweep on 2 Dask workers vs serial
 * ``cli``        whole processes: ``auv-cosim simulate`` (headline), the python-control script of the loop,
-                 ``fmpy simulate build/system.ssp``; a repeated in-process ``run_ssp`` vs python-control's
-                 ``input_output_response`` (interleaved rounds, see :func:`bench_cli`)
+                 ``fmpy simulate build/system.ssp``, the imports alone a pythonfmu loop needs; a repeated
+                 in-process ``run_ssp`` vs python-control's ``input_output_response`` (interleaved rounds,
+                 see :func:`bench_cli`)
 
 Timing definitions (per macro step, best of ``--repeat``):
 
@@ -808,6 +809,10 @@ CLI_PROCESSES = {
     "auv-cosim simulate native": ["-m", "orchestrator.cli", "simulate", "{native}", "--output-file", "{csv}"],
     "python-control script": [str(REPO / "benchmarks" / "pycontrol_loop.py"), "fig07"],
     "fmpy simulate system.ssp": ["-m", "fmpy.cli", "simulate", "{ssp}", "--output-file", "{csv}"],
+    # what a process running the pythonfmu FMUs cannot avoid importing: numba (their compiled kernels),
+    # scipy.linalg (their designs' Riccati equations and matrix exponentials), fmpy and pythonfmu
+    "imports of the pythonfmu loop": ["-c", "import numpy, scipy.linalg, numba, fmpy.fmi2, pythonfmu"],
+    "imports without numba, scipy": ["-c", "import numpy, fmpy.fmi2, pythonfmu"],
 }
 #: The in-process rows: repeated calls in one process after a first one.
 CLI_CALLS = ("run_ssp system.ssp", "run_ssp system-native.ssp", "input_output_response")
@@ -920,6 +925,11 @@ def print_cli(r: dict) -> None:
     p(f"  (CPU: simulate {r['auv-cosim simulate (fig07)']['best_cpu_s']:.2f} s, fmpy simulate "
       f"{r['fmpy simulate system.ssp']['best_cpu_s']:.2f} s, python-control script / simulate "
       f"{ratio('python-control script', 'auv-cosim simulate (fig07)', 'best_cpu_s'):.2f}x)")
+    target = r["python-control script"]["best_wall_s"] / 4.0
+    floor = r["imports of the pythonfmu loop"]["best_wall_s"]
+    p(f"  the 4x goal leaves a simulate process {target:.3f} s; importing numba, scipy.linalg, fmpy and pythonfmu "
+      f"alone takes {floor:.3f} s ({r['imports without numba, scipy']['best_wall_s']:.3f} s without numba and "
+      "scipy.linalg)")
     p("")
 
 
