@@ -39,6 +39,10 @@ from xml.sax.saxutils import quoteattr
 
 from .resources import fmu_sources
 
+#: The generationTool of the model descriptions this module writes; the master resets (fmi2Reset) and
+#: reuses the instances of these FMUs between runs (orchestrator.master.ExtractedFmus.reset_instance).
+GENERATION_TOOL = "auv-cosim native build (C99, no Python)"
+
 #: fmus/ of the checkout or of the installed package (orchestrator/resources.py)
 FMU_SOURCES = fmu_sources()
 COMMON_DIR = FMU_SOURCES / "common" / "native"
@@ -268,7 +272,7 @@ def model_description_fmi2(component: str, variables: list[NativeVariable], toke
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(NATIVE_SPECS[component].model_name)}'
         f' guid={quoteattr(token)}'
-        f' description={quoteattr(description)} generationTool="auv-cosim native build (C99, no Python)"'
+        f' description={quoteattr(description)} generationTool={quoteattr(GENERATION_TOOL)}'
         ' variableNamingConvention="structured" numberOfEventIndicators="0">',
         f'  <CoSimulation modelIdentifier={quoteattr(identifier)} needsExecutionTool="false"'
         ' canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0"'
@@ -317,7 +321,7 @@ def model_description_fmi3(component: str, variables: list[NativeVariable], toke
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(NATIVE_SPECS[component].model_name)}'
         f' instantiationToken={quoteattr(token)} description={quoteattr(description)}'
-        ' generationTool="auv-cosim native build (C99, no Python)" variableNamingConvention="structured">',
+        f' generationTool={quoteattr(GENERATION_TOOL)} variableNamingConvention="structured">',
         f'  <CoSimulation modelIdentifier={quoteattr(identifier)} canHandleVariableCommunicationStepSize="true"'
         ' canGetAndSetFMUState="true" canSerializeFMUState="true" providesDirectionalDerivatives="false"'
         ' hasEventMode="false" providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false"'

@@ -118,3 +118,35 @@ def test_reset_native_instances_run_as_fresh_ones(native_system_ssp, tmp_path, m
         assert first.summary.rows == fresh.summary.rows == 161
         for name in master.COLUMNS:
             np.testing.assert_array_equal(first[name], fresh[name], err_msg=f"{scenario} {values} {name}")
+
+
+def _with_foreign_plant(src: Path, dst: Path) -> Path:
+    """``src`` with its plant.fmu's generationTool changed: the same binary, as a foreign FMU."""
+    import io
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            if info.filename == "resources/plant.fmu":
+                inner = io.BytesIO()
+                with zipfile.ZipFile(io.BytesIO(data)) as fin, zipfile.ZipFile(inner, "w", zipfile.ZIP_DEFLATED) as fout:
+                    for member in fin.infolist():
+                        content = fin.read(member.filename)
+                        if member.filename == "modelDescription.xml":
+                            content = content.replace(b'generationTool="auv-cosim native build', b'generationTool="elsewhere')
+                        fout.writestr(member, content)
+                data = inner.getvalue()
+            zout.writestr(info, data)
+    return dst
+
+
+def test_only_this_projects_native_fmus_are_reset_for_reuse(native_system_ssp, tmp_path, monkeypatch):
+    # A foreign compiled FMU (here the native plant under another generationTool) is freed and
+    # instantiated again for every run: its fmi2Reset is not known to give a fresh instance.
+    archive = _with_foreign_plant(Path(native_system_ssp), tmp_path / "foreign.ssp")
+    shared = ExtractedFmus(keep_loaded=True)
+    instantiated = _counting(monkeypatch, fmpy.fmi2.FMU2Slave, "instantiate")
+    runs = [run_ssp(str(archive), scenario="fig07", stop_time=2.0, progress=False, extracted=shared) for _ in range(3)]
+    assert sorted(call[0].instanceName for call in instantiated) == ["controller", "estimator"] + ["plant"] * 3
+    for run in runs[1:]:
+        np.testing.assert_array_equal(run["altitude"], runs[0]["altitude"])
