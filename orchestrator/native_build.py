@@ -77,7 +77,8 @@ NATIVE_SPECS = {
                             "native C build (no Python)", _DESIGN_SOURCES),
     "controller": NativeSpec("auv_controller", "AuvController", 64,
                              "AUV bottom following: LQG/LTR or FW-LQG wing law beta = sat(K x_hat) (Eqs. 20-22) and "
-                             "speed loop, native C build (no Python)", _DESIGN_SOURCES),
+                             "speed loop, native C build (no Python)",
+                             _DESIGN_SOURCES + ("auv_dynamics.c", "auv_linearisation.c")),
 }
 STATUS_VARIABLE = ("fmi_status", "status of the last call: 0 ok, 3 error (set with the fmi2Error/fmi3Error it "
                    "goes with)")

@@ -23,22 +23,17 @@ def scalar_variables(path: Path) -> dict:
 def native_scenarios() -> tuple[list, dict]:
     """(names of the scenarios the native FMUs run, {name: regex of the error the native build refuses it with}).
 
-    The native build has no NMPC (``controller.kind = nmpc``) and no propeller-moment estimator model
-    (``propeller_moment_model = 1``) yet (docs/native_fmus.md); it refuses both at initialisation.
+    The native build has no NMPC (``controller.kind = nmpc``, docs/native_fmus.md): it refuses it at
+    initialisation.  The propeller-moment model (``propeller_moment_model = 1``, prop_line and
+    prop_sinusoid) it runs.
     """
     from auv_cosim.scenarios import load_scenarios
 
     nmpc = re.escape("controller kind 'nmpc' is not one of lqg_ltr, fw_lqg")
-    propeller = re.escape("the native build does not have the propeller-moment estimator model yet")
     runs, refused = [], {}
     for name, (_caption, values) in sorted(load_scenarios().items()):
-        reasons = []
-        if any(values[c].get("propeller_moment_model") for c in ("estimator", "controller")):
-            reasons.append(propeller)
         if values["controller"].get("kind") == "nmpc":
-            reasons.append(nmpc)
-        if reasons:
-            refused[name] = "|".join(reasons)  # whichever the first component to initialise checks
+            refused[name] = nmpc
         else:
             runs.append(name)
     return runs, refused

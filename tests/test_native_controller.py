@@ -51,13 +51,25 @@ CASES = {
     "fw_lqg": {"kind": "fw_lqg"},
     "fw_lqg_ratio3": {"kind": "fw_lqg", "fw_a1": 0.3, "fw_b1": 0.1, "fw_a2": 0.1, "fw_b2": 0.3},
     "fw_lqg_unit": {"kind": "fw_lqg", "fw_a1": 1.0, "fw_b1": 1.0, "fw_a2": 1.0, "fw_b2": 1.0},
+    # propeller_moment_model = 1: the internal estimator's bias and the LQ law's trim beta_0 - K x_0
+    "prop_state_feedback": {"output_feedback": 0, "propeller_moment_model": 1},
+    "prop_linear": {"output_feedback": 1, "estimator_mode": "linear", "propeller_moment_model": 1},
+    "prop_paper_ekf": {"output_feedback": 1, "estimator_mode": "paper_ekf", "propeller_moment_model": 1},
+    "prop_full_ekf": {"output_feedback": 1, "estimator_mode": "full_ekf", "propeller_moment_model": 1},
+    "prop_full_ekf_halved": {"output_feedback": 1, "estimator_mode": "full_ekf", "propeller_moment_model": 1,
+                             "hydro_scale": 0.5, "innovation_gate": 0.0},
+    "prop_paper_ekf_1ms": {"output_feedback": 1, "estimator_mode": "paper_ekf", "propeller_moment_model": 1, "u0": 1.0},
+    "prop_linear_3ms_coupled": {"output_feedback": 1, "estimator_mode": "linear", "propeller_moment_model": 1,
+                                "u0": 3.0, "R_c": 10.0, "x_g": 0.02, "Z_wdot": -50.0, "M_qdot": -30.0},
+    "prop_fw_lqg": {"kind": "fw_lqg", "propeller_moment_model": 1},
 }
 
 
 class NativeController:
-    """One instance of a native controller FMU (FMI 2.0 or 3.0) through fmpy, parameters by name."""
+    """One instance of a native controller FMU (FMI 2.0 or 3.0) through fmpy, parameters by name (or of another
+    native FMU, with its ``inputs`` and ``outputs``)."""
 
-    def __init__(self, path: Path, parameters: dict, name: str = "controller"):
+    def __init__(self, path: Path, parameters: dict, name: str = "controller", inputs=INPUTS, outputs=OUTPUTS):
         self.description = read_model_description(str(path))
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.unzipdir = extract(str(path))
@@ -75,8 +87,8 @@ class NativeController:
             self.set_parameter(key, value)
         self.fmu.exitInitializationMode()
         self.time = 0.0
-        self.in_vrs = [self.variables[n].valueReference for n in INPUTS]
-        self.out_vrs = [self.variables[n].valueReference for n in OUTPUTS]
+        self.in_vrs = [self.variables[n].valueReference for n in inputs]
+        self.out_vrs = [self.variables[n].valueReference for n in outputs]
 
     def set_parameter(self, name, value):
         vr = [self.variables[name].valueReference]
@@ -127,10 +139,76 @@ def worst_difference(path: Path, parameters: dict, steps: int, jitter: float, se
 def test_outputs_equal_the_library_on_random_inputs(native_fmus, case, jitter):
     # jittered: fewer steps, since the library designs a sampled filter per distinct step (25 ms each)
     steps = 120 if jitter else 400
-    assert worst_difference(native_fmus["controller"], CASES[case], steps, jitter, seed=len(case)) < 1e-12
+    # a prop_ case draws the inputs of its twin without the model
+    assert worst_difference(native_fmus["controller"], CASES[case], steps, jitter,
+                            seed=len(case.removeprefix("prop_"))) < 1e-12
 
 
-@pytest.mark.parametrize("case", ["state_feedback", "full_ekf", "fw_lqg"])
+def test_propeller_moment_law_holds_the_library_trim(native_fmus):
+    """State feedback from x_hat = 0: beta_unsaturated is beta_0 - K x_0 of propeller_moment_trim itself."""
+    parameters = CASES["prop_state_feedback"]
+    native, reference = NativeController(native_fmus["controller"], parameters), make_controller(parameters)
+    try:
+        _beta, _nu, unsaturated = native.step(0.05, [0.0] * 5 + [0.0, 2.0, 1.0])
+    finally:
+        native.close()
+    assert reference.beta_offset == pytest.approx(-0.0145, abs=1e-4)  # beta_0 = -0.0092 rad, w_0 = 0.011 m/s
+    assert abs(unsaturated - reference.beta_offset) <= 4.4e-16  # an ulp: numpy's 2 x 2 solve
+
+
+ESTIMATOR_INPUTS = ("beta", "altitude_deviation", "altitude_valid")
+ESTIMATOR_OUTPUTS = ("w_hat", "q_hat", "theta_hat", "k_hat", "x_f_hat", "f_hat", "innovation",
+                     "normalised_innovation", "rejected_count", "invalid_count")
+
+#: The native estimator.fmu with and without the propeller-moment model, every mode.
+ESTIMATOR_CASES = {
+    **{f"prop_{mode}": {"mode": mode, "propeller_moment_model": 1} for mode in ("linear", "paper_ekf", "full_ekf")},
+    "prop_full_ekf_halved_gate_off": {"mode": "full_ekf", "propeller_moment_model": 1, "hydro_scale": 0.5,
+                                      "innovation_gate": 0.0},
+    "prop_linear_1ms": {"mode": "linear", "propeller_moment_model": 1, "u0": 1.0},
+    "prop_paper_ekf_3ms_tight_gate": {"mode": "paper_ekf", "propeller_moment_model": 1, "u0": 3.0,
+                                      "innovation_gate": 4.0, "max_consecutive_rejections": 3},
+    "paper_linear": {"mode": "linear"},
+    "paper_full_ekf": {"mode": "full_ekf"},
+}
+
+
+def estimator_worst_difference(path: Path, parameters: dict, steps: int, jitter: float, seed: int) -> float:
+    """Largest |native - library| of every estimator output over a random input sequence."""
+    from auv_cosim.parameters import make_estimator
+
+    native = NativeController(path, parameters, name="estimator", inputs=ESTIMATOR_INPUTS, outputs=ESTIMATOR_OUTPUTS)
+    reference = make_estimator(parameters)
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    try:
+        for _ in range(steps):
+            h = 0.05 * (1.0 + jitter * rng.uniform(-1.0, 1.0))
+            inputs = [rng.normal(0.0, 0.1), rng.normal(0.0, 0.3), float(rng.uniform() > 0.1)]
+            outputs = native.step(h, inputs)
+            x_hat = reference.step(h, inputs[0], inputs[1], inputs[2] >= 0.5)
+            expected = [*x_hat.tolist(), reference.f_hat, reference.innovation, reference.normalised_innovation,
+                        float(reference.rejected_count), float(reference.invalid_count)]
+            worst = max(worst, max(abs(a - b) for a, b in zip(outputs, expected)))
+    finally:
+        native.close()
+    return worst
+
+
+@pytest.mark.parametrize("case", sorted(ESTIMATOR_CASES))
+@pytest.mark.parametrize("jitter", [0.0, 0.025])
+def test_native_estimator_equals_the_library_on_random_inputs(native_fmus, case, jitter):
+    steps = 120 if jitter else 400
+    assert estimator_worst_difference(native_fmus["estimator"], ESTIMATOR_CASES[case], steps, jitter,
+                                      seed=len(case)) < 1e-12
+
+
+@pytest.mark.parametrize("case", ["prop_linear", "prop_full_ekf"])
+def test_native_estimator_fmi3_build_equals_the_library(native_fmus, case):
+    assert estimator_worst_difference(native_fmus["estimator_fmi3"], ESTIMATOR_CASES[case], 120, 0.025, seed=7) < 1e-12
+
+
+@pytest.mark.parametrize("case", ["state_feedback", "full_ekf", "fw_lqg", "prop_full_ekf"])
 def test_fmi3_build_equals_the_library(native_fmus, case):
     assert worst_difference(native_fmus["controller_fmi3"], CASES[case], 120, 0.025, seed=7) < 1e-12
 
@@ -278,7 +356,7 @@ def test_every_scenario_with_the_native_controller_equals_pythonfmu(native_fmus,
         worst[name] = float(np.max(np.abs(python["altitude"] - native["altitude"])))
         assert worst[name] < 1e-9, (name, worst[name])
         assert np.max(np.abs(python["beta"] - native["beta"])) < 1e-9, name
-    assert len(worst) >= 34
+    assert len(worst) >= 36 and {"prop_line", "prop_sinusoid"} <= set(worst)  # with the propeller-moment model
     # the others are refused at initialisation with the reason, not run on something else
     for name, reason in refused.items():
         with pytest.raises(UserError, match=reason):

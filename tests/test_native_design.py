@@ -29,7 +29,7 @@ from auv_cosim.vehicle import VehicleParams, trim_propeller_rate
 from orchestrator.native_build import CFLAGS, COMMON_DIR, fmi_headers
 
 PROBE = Path(__file__).parent / "native_probe" / "design_probe.c"
-SOURCES = ("auv_vehicle.c", "auv_design.c", "linalg.c", "auv_estimator.c")
+SOURCES = ("auv_vehicle.c", "auv_design.c", "linalg.c", "auv_estimator.c", "auv_dynamics.c", "auv_linearisation.c")
 RELATIVE = 1e-10  #: the issue's bound on the gains, relative to the largest entry
 
 
@@ -193,3 +193,50 @@ def test_a_design_without_stabilising_solution_is_refused(probe):
     assert isinstance(python_or_refusal(lqg_ltr_design, vehicle, DesignParams()), str)
     message = c_lqg(probe, vehicle, DesignParams())
     assert isinstance(message, str) and "design refused" in message
+
+
+def c_propeller_trim(probe, vehicle: VehicleParams, u0: float, nu: float):
+    """(bias, x_0, beta_0, d s'/d s, d s'/d beta) of the C code, or the refusal message."""
+    v = np.array(astuple(vehicle), dtype=float)
+    bias, x_0, beta_0 = np.zeros(5), np.zeros(5), ctypes.c_double()
+    jac_s, jac_beta = np.zeros(36), np.zeros(6)
+    why = ctypes.create_string_buffer(256)
+    if probe.probe_propeller_trim(_ptr(v), ctypes.c_double(u0), ctypes.c_double(nu), _ptr(bias), _ptr(x_0),
+                                  ctypes.byref(beta_0), _ptr(jac_s), _ptr(jac_beta), why):
+        return why.value.decode()
+    return bias, x_0, beta_0.value, jac_s.reshape(6, 6), jac_beta
+
+
+def test_propeller_moment_trim_equals_the_library(probe):
+    """propeller_moment_bias, vehicle_jacobian and propeller_moment_trim (the native controller's beta_0 - K x_0
+    of propeller_moment_model = 1) over random vehicles and speeds, at the speed loop's propeller rate."""
+    from auv_cosim.linear_model import propeller_moment_bias
+    from auv_cosim.linearisation import DIFFERENCE_STEP, propeller_moment_trim, vehicle_jacobian
+
+    rng = np.random.default_rng(20261218)
+    compared, worst = 0, {"bias": 0.0, "jacobian": 0.0, "x_0": 0.0, "beta_0": 0.0}
+    cases = [(VehicleParams(), DesignParams())] + [random_parameters(rng)[:2] for _ in range(60)]
+    for vehicle, design in cases:
+        nu = python_or_refusal(trim_propeller_rate, vehicle, design.u0)
+        if isinstance(nu, str) or isinstance(python_or_refusal(lqg_ltr_design, vehicle, design), str):
+            continue
+        model_vehicle = vehicle.with_scaled_hydrodynamics(design.hydro_scale)
+        bias, x_0, beta_0, jac_s, jac_beta = c_propeller_trim(probe, model_vehicle, design.u0, nu)
+        p_x_0, p_beta_0 = propeller_moment_trim(model_vehicle, design.u0, nu)
+        p_jac_s, p_jac_beta = vehicle_jacobian(model_vehicle, (design.u0, 0.0, 0.0, 0.0, -10.0, 0.0), 0.0, nu,
+                                               DIFFERENCE_STEP)
+        worst["bias"] = max(worst["bias"], relative_error(bias, propeller_moment_bias(model_vehicle, design.u0, nu)))
+        worst["jacobian"] = max(worst["jacobian"], relative_error(jac_s, p_jac_s), relative_error(jac_beta, p_jac_beta))
+        worst["x_0"] = max(worst["x_0"], relative_error(x_0, p_x_0))
+        worst["beta_0"] = max(worst["beta_0"], abs(beta_0 - p_beta_0) / abs(p_beta_0))
+        compared += 1
+    assert compared >= 40, compared
+    # the same operations in the same order over the vehicle's body_rates (bit for bit those of the plant); the
+    # 2 x 2 solves of numpy may multiply by a reciprocal where the C code divides: an ulp or two
+    assert worst["jacobian"] == 0.0, worst
+    assert max(worst.values()) < 1e-14, worst
+    # the paper's vehicle at 2 m/s (docs/modelling.md): beta_0 = -0.0092 rad, w_0 = 0.011 m/s
+    _bias, x_0, beta_0, _j, _b = c_propeller_trim(probe, VehicleParams(), 2.0, trim_propeller_rate(VehicleParams(),
+                                                                                                  2.0))
+    assert beta_0 == pytest.approx(-0.0092, abs=1e-4) and x_0[0] == pytest.approx(0.011, abs=1e-3)
+    assert "u0=" in c_propeller_trim(probe, VehicleParams(), -1.0, 5.0)

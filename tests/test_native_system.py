@@ -35,7 +35,7 @@ def test_every_scenario_on_the_native_system_equals_system_ssp(system_ssp, nativ
         worst[name] = max(float(np.max(np.abs(python[c] - native[c]))) for c in ("altitude", "z_c", "x_c"))
         assert worst[name] < 1e-9, (name, worst[name])
         assert float(np.max(np.abs(python["beta"] - native["beta"]))) < 1e-9, name
-    assert len(worst) >= 34
+    assert len(worst) >= 36 and {"prop_line", "prop_sinusoid"} <= set(worst)  # with the propeller-moment model
     # the others are refused at initialisation with the reason, not run on something else
     for name, reason in refused.items():
         with pytest.raises(UserError, match=reason):

@@ -78,8 +78,9 @@ def test_steady_offset_goes_with_the_model_in_estimator_and_law(scenario):
     assert abs(both) < 2e-3
 
 
-def test_native_builds_refuse_the_option(native_fmus, tmp_path):
-    """The native controller and estimator do not have it yet: fmi2Error at exitInitializationMode, naming it."""
+def test_native_builds_have_the_option(native_fmus, tmp_path):
+    """The native controller and estimator accept 1 (their outputs equal the library's:
+    tests/test_native_controller.py) and refuse 2 with the library's message."""
     from ctypes import byref
 
     from fmpy import extract, read_model_description
@@ -108,11 +109,19 @@ def test_native_builds_refuse_the_option(native_fmus, tmp_path):
         addLoggerProxy(byref(callbacks))  # formats the variadic message in C
         slave.instantiate(callbacks=callbacks)
         try:
-            slave.setupExperiment(startTime=0.0)
-            slave.enterInitializationMode()
-            slave.setInteger([variables["propeller_moment_model"].valueReference], [1])
-            with pytest.raises(FMICallException):
-                slave.exitInitializationMode()
-            assert any("propeller_moment_model=1" in m and "native build" in m for m in messages), messages
+            for value in (1, 2):
+                slave.reset()
+                slave.setupExperiment(startTime=0.0)
+                slave.enterInitializationMode()
+                slave.setInteger([variables["propeller_moment_model"].valueReference], [value])
+                if value == 1:
+                    slave.exitInitializationMode()
+                    slave.doStep(0.0, 0.05)
+                else:
+                    with pytest.raises(FMICallException):
+                        slave.exitInitializationMode()
+            assert not any("native build" in m for m in messages), messages
+            assert any("propeller_moment_model=2 must be 0 (the paper's estimator model) or 1" in m
+                       for m in messages), messages
         finally:
             slave.freeInstance()

@@ -1,7 +1,7 @@
 /*
- * design_probe.c: the native FMUs' design code (auv_design.c, auv_vehicle.c, linalg.c) called from a
- * test through ctypes, so that its gains and sampled filters can be compared with the Python
- * library's (scipy) number for number.  The sequence of calls is model.c's exitInitializationMode.
+ * design_probe.c: the native FMUs' design code (auv_design.c, auv_vehicle.c, linalg.c,
+ * auv_linearisation.c) called from a test through ctypes, so that its gains, sampled filters and
+ * propeller-moment trim can be compared with the Python library's (scipy) number for number.  The sequence of calls is model.c's exitInitializationMode.
  *
  * vehicle: the AuvVehicle fields in AUV_VEHICLE_FIELDS order (VehicleParams' field order);
  * design: u0, R_c, R_o, A_d, G_d, hydro_scale; weights: fw_k1, fw_a1, fw_b1, fw_k2, fw_a2, fw_b2.
@@ -10,6 +10,7 @@
 #include <string.h>
 
 #include "auv_design.h"
+#include "auv_linearisation.h"
 
 #define EXPORT __attribute__((visibility("default")))
 
@@ -70,7 +71,7 @@ EXPORT int probe_sampled(const double *vehicle, const double *design, double h, 
     AuvModel model;
     AuvGains gains;
     if (design_of(vehicle, design, &model, &gains, &ws, why) ||
-        auv_sampled_filter(&model, gains.Q_o, design[2], NULL, h, &f, &ws, why))
+        auv_sampled_filter(&model, gains.Q_o, design[2], NULL, NULL, h, &f, &ws, why))
         return 1;
     memcpy(Phi, f.Phi, AUV_N * AUV_N * sizeof(double));
     memcpy(Gamma, f.Gamma, AUV_N * sizeof(double));
@@ -78,5 +79,18 @@ EXPORT int probe_sampled(const double *vehicle, const double *design, double h, 
     memcpy(L, f.L, AUV_N * sizeof(double));
     memcpy(P_prior, f.P_prior, AUV_N * AUV_N * sizeof(double));
     *S = f.S;
+    return 0;
+}
+
+/* propeller_moment_bias and propeller_moment_trim of the model's (hydro-scaled) vehicle at the propeller rate
+ * nu, as the native controller calls them; and vehicle_jacobian at the trim over the flat floor. */
+EXPORT int probe_propeller_trim(const double *vehicle, double u0, double nu, double *bias, double *x_0,
+                                double *beta_0, double *jac_s, double *jac_beta, char *why)
+{
+    AuvVehicle p = vehicle_of(vehicle);
+    auv_propeller_moment_bias(&p, u0, nu, bias);
+    if (auv_propeller_moment_trim(&p, u0, nu, x_0, beta_0, why)) return 1;
+    double state[6] = {u0, 0.0, 0.0, 0.0, -10.0, 0.0};
+    auv_vehicle_jacobian(&p, state, 0.0, nu, AUV_DIFFERENCE_STEP, jac_s, jac_beta);
     return 0;
 }

@@ -63,6 +63,8 @@ static void solve2(const double M[4], int columns, double *b)
     }
 }
 
+void auv_solve2(const double M[4], int columns, double *b) { solve2(M, columns, b); }
+
 static void heave_pitch_inertia(const AuvVehicle *p, double M[4])
 {
     M[0] = p->m - p->Z_wdot;
@@ -113,6 +115,19 @@ int auv_linear_model(const AuvVehicle *p, double u0, double A_d, double G_d, Auv
     out->G[4] = G_d;
     out->C[3] = 1.0;
     return 0;
+}
+
+void auv_propeller_moment_bias(const AuvVehicle *p, double u0, double nu, double b[AUV_N])
+{
+    AuvPropellerConstants pc = auv_propeller_constants(p);
+    AuvPropellerTerms pt = auv_propeller_input_terms(&pc, nu);
+    AuvForce f = auv_propeller_kernel(&pt, u0, 0.0);
+    double M[4], zm[2] = {f.z, f.m};
+    heave_pitch_inertia(p, M);
+    solve2(M, 1, zm);
+    for (int i = 0; i < AUV_N; i++) b[i] = 0.0;
+    b[0] = zm[0];
+    b[1] = zm[1];
 }
 
 int auv_lqg_ltr_gains(const AuvModel *model, double R_c, double R_o, AuvGains *out, LaWorkspace *ws, char *why)
@@ -268,8 +283,8 @@ static int zoh_input(int n, const double *A, const double *B, double h, double *
     return LA_OK;
 }
 
-int auv_sampled_filter(const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3, double h,
-                       AuvSampledFilter *out, LaWorkspace *ws, char *why)
+int auv_sampled_filter(const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3,
+                       const double *bias, double h, AuvSampledFilter *out, LaWorkspace *ws, char *why)
 {
     if (!(isfinite(h) && h > 0.0)) return refuse(why, "communication step %s=%.17g must be > 0 s", "h", h);
     int n = model->n, N = 2 * n;
@@ -300,6 +315,7 @@ int auv_sampled_filter(const AuvModel *model, const double *Q_o, double R_o, con
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++) out->Q_d[IDX(n, i, j)] = 0.5 * (q[IDX(n, i, j)] + q[IDX(n, j, i)]);
         status = zoh_input(n, A, model->B, h, out->Gamma, ws);
+        if (status == LA_OK && bias) status = zoh_input(n, A, bias, h, out->Gamma_b, ws);
     }
     if (status != LA_OK) {
         snprintf(why, AUV_WHY, "sampled filter at h=%.17g s: matrix exponential failed (%s)", h, la_status_text(status));
@@ -365,7 +381,8 @@ static int same_filter(const AuvFilter *a, const AuvFilter *b)
 }
 
 /* Empty the cache unless it was made for this design; then remember the design. */
-static void key_cache(AuvFilterCache *cache, const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3)
+static void key_cache(AuvFilterCache *cache, const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3,
+                      const double *bias)
 {
     AuvFilter none;
     memset(&none, 0, sizeof none);
@@ -374,6 +391,8 @@ static void key_cache(AuvFilterCache *cache, const AuvModel *model, const double
     int same = cache->keyed && same_model(&cache->key_model, model) && cache->key_R_o == R_o &&
                same_filter(&cache->key_f3, f3);
     for (int i = 0; same && i < n * n; i++) same = cache->key_Q_o[i] == Q_o[i];
+    if (same) same = cache->key_has_bias == (bias != NULL);
+    for (int i = 0; same && bias && i < n; i++) same = cache->key_bias[i] == bias[i];
     if (same) return;
     memset(cache, 0, sizeof *cache);
     cache->keyed = 1;
@@ -381,12 +400,15 @@ static void key_cache(AuvFilterCache *cache, const AuvModel *model, const double
     memcpy(cache->key_Q_o, Q_o, (size_t)(n * n) * sizeof(double));
     cache->key_R_o = R_o;
     cache->key_f3 = *f3;
+    cache->key_has_bias = bias != NULL;
+    if (bias) memcpy(cache->key_bias, bias, (size_t)n * sizeof(double));
 }
 
 const AuvSampledFilter *auv_filter_for(AuvFilterCache *cache, const AuvModel *model, const double *Q_o, double R_o,
-                                       const AuvFilter *f3, double h, LaWorkspace *ws, char *why)
+                                       const AuvFilter *f3, const double *bias, double h, LaWorkspace *ws,
+                                       char *why)
 {
-    key_cache(cache, model, Q_o, R_o, f3);
+    key_cache(cache, model, Q_o, R_o, f3, bias);
     for (int i = 0; i < cache->count; i++)
         if (cache->entry[i].h == h) {
             cache->last_used[i] = ++cache->clock;
@@ -398,7 +420,7 @@ const AuvSampledFilter *auv_filter_for(AuvFilterCache *cache, const AuvModel *mo
         for (int i = 1; i < AUV_FILTER_CACHE; i++)
             if (cache->last_used[i] < cache->last_used[slot]) slot = i;
     }
-    if (auv_sampled_filter(model, Q_o, R_o, f3, h, &cache->entry[slot], ws, why)) {
+    if (auv_sampled_filter(model, Q_o, R_o, f3, bias, h, &cache->entry[slot], ws, why)) {
         /* nothing half-designed stays in the cache */
         if (slot < cache->count) {
             cache->entry[slot] = cache->entry[cache->count - 1];

@@ -61,6 +61,7 @@ typedef struct {
     int n;
     double Phi[AUV_MAX_STATES * AUV_MAX_STATES];
     double Gamma[AUV_MAX_STATES];
+    double Gamma_b[AUV_MAX_STATES]; /* int_0^h e^{A s} ds b of the model's bias b (zero without one) */
     double Q_d[AUV_MAX_STATES * AUV_MAX_STATES];
     double R_d;
     double L[AUV_MAX_STATES];
@@ -86,6 +87,8 @@ typedef struct {
     double key_Q_o[AUV_MAX_STATES * AUV_MAX_STATES];
     double key_R_o;
     AuvFilter key_f3;
+    int key_has_bias;
+    double key_bias[AUV_MAX_STATES];
 } AuvFilterCache;
 
 int auv_design_validate(const AuvDesignParams *d, char *why);
@@ -93,6 +96,10 @@ int auv_weights_validate(const AuvFrequencyWeights *w, char *why);
 
 /* linear_model of the (already hydro-scaled) vehicle at u0 with disturbance model (A_d, G_d). */
 int auv_linear_model(const AuvVehicle *p, double u0, double A_d, double G_d, AuvModel *out, char *why);
+
+/* x = M^-1 b for a 2 x 2 M, `columns` right-hand sides (row-major 2 x columns, overwritten), by LU with
+ * partial pivoting as LAPACK's dgesv (numpy.linalg.solve). */
+void auv_solve2(const double M[4], int columns, double *b);
 
 /* (M_I^p)^-1, the inverse of the (w, q) block of the inertia matrix, row-major 2 x 2. */
 void auv_heave_pitch_inertia_inverse(const AuvVehicle *p, double out[4]);
@@ -112,16 +119,23 @@ int auv_weight_filters(const AuvFrequencyWeights *w, AuvFilter *f1, AuvFilter *f
 /* augmented_model: x_bar = (x3, x, x1). */
 void auv_augmented_model(const AuvModel *model, const AuvFilter *f1, const AuvFilter *f3, AuvModel *out);
 
+/* propeller_moment_bias of linear_model.py: b (AUV_N) = (M_I^p)^-1 (Z_p0, M_p0) in the w and q rows, the
+ * propeller's force at (u0, w = 0) and rate nu (rev/s; the surge trim for the library's default), zero
+ * elsewhere (and all zero when the vehicle's propeller_pitch_moment is 0). */
+void auv_propeller_moment_bias(const AuvVehicle *p, double u0, double nu, double b[AUV_N]);
+
 /* sampled_filter at step h (s): Van Loan Phi and Q_d, ZOH Gamma, R_d = R_o / h, the DARE's P_prior,
- * S and the current-estimator gain L; and for f3 != NULL, e^{A3 h} and its ZOH input vector. */
-int auv_sampled_filter(const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3, double h,
-                       AuvSampledFilter *out, LaWorkspace *ws, char *why);
+ * S and the current-estimator gain L; for f3 != NULL, e^{A3 h} and its ZOH input vector; for bias != NULL
+ * (model->n entries), Gamma_b = int_0^h e^{A s} ds bias (StateEstimator._bias_step). */
+int auv_sampled_filter(const AuvModel *model, const double *Q_o, double R_o, const AuvFilter *f3,
+                       const double *bias, double h, AuvSampledFilter *out, LaWorkspace *ws, char *why);
 
 void auv_filter_cache_clear(AuvFilterCache *cache);
 
 /* The cached filter for step h, designed on a miss.  NULL on a refusal (`why` set). */
 const AuvSampledFilter *auv_filter_for(AuvFilterCache *cache, const AuvModel *model, const double *Q_o, double R_o,
-                                       const AuvFilter *f3, double h, LaWorkspace *ws, char *why);
+                                       const AuvFilter *f3, const double *bias, double h, LaWorkspace *ws,
+                                       char *why);
 
 /* Plausibility of a model read from serialised bytes (dimension in range, finite entries). */
 int auv_model_valid(const AuvModel *model);

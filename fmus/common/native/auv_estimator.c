@@ -36,7 +36,7 @@ int auv_gating_validate(const AuvGating *g, char *why)
 }
 
 int auv_estimator_init(AuvEstimator *e, const AuvVehicle *vehicle, const AuvModel *model, const double *Q_o,
-                       double R_o, int mode, const AuvGating *gating, char *why)
+                       double R_o, int mode, const AuvGating *gating, const double *bias, char *why)
 {
     if (mode < AUV_LINEAR || mode > AUV_FULL_EKF) {
         snprintf(why, AUV_WHY, "estimator mode %d is not one of linear, paper_ekf, full_ekf", mode);
@@ -53,8 +53,12 @@ int auv_estimator_init(AuvEstimator *e, const AuvVehicle *vehicle, const AuvMode
     double minv[4];
     auv_heave_pitch_inertia_inverse(vehicle, minv);
     const double *A = model->A;
-    double c[11] = {A[IDX(0, 0)], A[IDX(0, 1)], A[IDX(1, 0)], A[IDX(1, 1)], minv[0], minv[1], minv[2], minv[3],
-                    A[IDX(2, 4)], model->u0, A[IDX(4, 4)]};
+    if (bias) {
+        e->has_bias = 1;
+        memcpy(e->bias, bias, sizeof e->bias);
+    }
+    double c[13] = {A[IDX(0, 0)], A[IDX(0, 1)], A[IDX(1, 0)], A[IDX(1, 1)], minv[0], minv[1], minv[2], minv[3],
+                    A[IDX(2, 4)], model->u0, A[IDX(4, 4)], e->bias[0], e->bias[1]};
     memcpy(e->constants, c, sizeof c);
     e->wing = auv_wing_constants(vehicle);
     return 0;
@@ -65,10 +69,10 @@ static void estimator_rates(const double *c, double w, double q, double th, doub
                             double out[N])
 {
     double a00 = c[0], a01 = c[1], a10 = c[2], a11 = c[3], m00 = c[4], m01 = c[5], m10 = c[6], m11 = c[7];
-    double c_f = c[8], u0 = c[9], a_f = c[10];
+    double c_f = c[8], u0 = c[9], a_f = c[10], b_w = c[11], b_q = c[12];
     AuvForce f = auv_wing_kernel(wing, u0, w);
-    out[0] = a00 * w + a01 * q + m00 * f.z + m01 * f.m;
-    out[1] = a10 * w + a11 * q + m10 * f.z + m11 * f.m;
+    out[0] = a00 * w + a01 * q + m00 * f.z + m01 * f.m + b_w;
+    out[1] = a10 * w + a11 * q + m10 * f.z + m11 * f.m + b_q;
     out[2] = q + c_f * xf;
     out[3] = u0 * sin(th) - w * cos(th);
     out[4] = a_f * xf;
@@ -173,7 +177,8 @@ int auv_estimator_step(AuvEstimator *e, double h, double beta, double y, int val
         snprintf(why, AUV_WHY, "estimator input not finite: beta=%g, altitude_deviation=%g", beta, y);
         return 1;
     }
-    const AuvSampledFilter *f = auv_filter_for(filters, &e->model, e->Q_o, e->R_o, NULL, h, ws, why);
+    const AuvSampledFilter *f =
+        auv_filter_for(filters, &e->model, e->Q_o, e->R_o, NULL, e->has_bias ? e->bias : NULL, h, ws, why);
     if (!f) return 1;
     double prior[N], p_prior[N * N], s;
     int have_p_prior = 0;
@@ -184,6 +189,8 @@ int auv_estimator_step(AuvEstimator *e, double h, double beta, double y, int val
             for (int j = 0; j < N; j++) acc += f->Phi[IDX(i, j)] * e->x_hat[j];
             prior[i] = acc;
         }
+        if (e->has_bias) /* prior += _bias_step(h) */
+            for (int i = 0; i < N; i++) prior[i] += f->Gamma_b[i];
     } else {
         propagate(e->constants, &wing, e->x_hat, h, prior);
     }
@@ -253,5 +260,9 @@ double auv_estimator_f_hat(const AuvEstimator *e) { return e->constants[8] * e->
 int auv_estimator_valid(const AuvEstimator *e)
 {
     if (e->mode < AUV_LINEAR || e->mode > AUV_FULL_EKF || e->model.n != N || !auv_model_valid(&e->model)) return 0;
+    if (e->has_bias != 0 && e->has_bias != 1) return 0;
+    for (int i = 0; i < N; i++)
+        if (!isfinite(e->bias[i]) || (!e->has_bias && e->bias[i] != 0.0)) return 0;
+    if (e->constants[11] != e->bias[0] || e->constants[12] != e->bias[1]) return 0;
     return 1;
 }

@@ -39,7 +39,9 @@ typedef struct {
     double R_o;
     double gate;
     int64_t max_consecutive_rejections;
-    double constants[11];          /* NonlinearEstimatorModel.constants: A[:2,:2], (M_I^p)^-1, C_f, u0, A_f */
+    double constants[13];          /* NonlinearEstimatorModel.constants: A[:2,:2], (M_I^p)^-1, C_f, u0, A_f, b_w, b_q */
+    int has_bias;                  /* the model's rates have the constant term b (propeller_moment_model = 1) */
+    double bias[AUV_N];            /* b of propeller_moment_bias (zero without one) */
     AuvWingConstants wing;
     /* the estimate and the gate's bookkeeping */
     double x_hat[AUV_N];
@@ -53,9 +55,11 @@ typedef struct {
 } AuvEstimator;
 
 /* StateEstimator.__init__: `vehicle` is the controller's (hydro-scaled) vehicle, `model` its linear
- * model, (Q_o, R_o) the filter design's weights. */
+ * model, (Q_o, R_o) the filter design's weights; `bias`: NULL (the paper's model) or the AUV_N entries of
+ * the constant term b of x' = A x + B beta + b (auv_propeller_moment_bias): the linear mode adds
+ * int_0^h e^{A s} ds b to its prediction, the EKFs b_w, b_q to their rates. */
 int auv_estimator_init(AuvEstimator *e, const AuvVehicle *vehicle, const AuvModel *model, const double *Q_o,
-                       double R_o, int mode, const AuvGating *gating, char *why);
+                       double R_o, int mode, const AuvGating *gating, const double *bias, char *why);
 
 /* StateEstimator.step: predict over h (s) with beta (rad) held, update with y (m) when valid.  0 on
  * success, else `why` set (a sampled filter that cannot be designed at this h).  `filters`: the

@@ -15,7 +15,7 @@
 #include "auv_estimator.h"
 
 /* Bump when ModelHidden changes: a serialised state of another layout is refused. */
-#define MODEL_STATE_VERSION 1
+#define MODEL_STATE_VERSION 2
 
 typedef enum { KIND_LQG_LTR = 0, KIND_FW_LQG = 1 } ControllerKind;
 
@@ -25,6 +25,7 @@ typedef struct {
     int output_feedback;
     double beta_max; /* rad */
     double K[AUV_N]; /* beta = K x_hat (Eq. 20) */
+    double beta_offset; /* rad, beta_0 - K x_0 of the propeller-moment trim (0: the paper's law) */
     /* SpeedLoop: nu = sat(nu_trim + k_p (u0 - u) + k_i int (u0 - u) dt, nu_max) */
     double u0, nu_trim, k_p, k_i, nu_max, integral;
     /* output feedback, LQG/LTR: the internal estimator */

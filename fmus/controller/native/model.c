@@ -7,11 +7,14 @@
  * Appendix B), the internal estimator for output feedback, and the speed loop's surge trim.  Each
  * doStep then runs Controller.step: beta = sat(K x_hat) (Eq. 20) from the inputs x_hat (state
  * feedback) or from the internal estimator driven by the measured altitude deviation (output
- * feedback), or the FW-LQG runtime; then the PI speed loop on nu.
+ * feedback), or the FW-LQG runtime; then the PI speed loop on nu.  propeller_moment_model = 1 (LQG/LTR):
+ * the internal estimator's model has the propeller's pitch moment at the trim, and the law holds the trim
+ * of linearisation.propeller_moment_trim, beta = sat(K x_hat + (beta_0 - K x_0)).
  */
 #include <math.h>
 #include <string.h>
 
+#include "auv_linearisation.h"
 #include "model.h"
 
 /* kind = nmpc (auv_cosim.nmpc) is not in the native build: the kind check refuses it; its outputs solve_time and
@@ -83,10 +86,10 @@ Status model_exit_initialization(ModelInstance *m)
         model_error(m, "invalid parameter: beta_max=%.17g must be > 0 rad", v->beta_max);
         return Error;
     }
-    if (v->propeller_moment_model != 0) {
-        /* the Python controller's internal estimator has the option (auv_cosim.estimation), this build not yet */
-        model_error(m, "invalid parameter: controller parameter propeller_moment_model=%d: the native build does not "
-                       "have the propeller-moment estimator model yet (only 0)", (int)v->propeller_moment_model);
+    /* EstimatorModelParams.validate (in state feedback too, as the Python controller) */
+    if (v->propeller_moment_model != 0 && v->propeller_moment_model != 1) {
+        model_error(m, "invalid parameter: parameter propeller_moment_model=%d must be 0 (the paper's estimator "
+                       "model) or 1 (with the propeller's pitch moment)", (int)v->propeller_moment_model);
         return Error;
     }
     h->beta_max = v->beta_max;
@@ -109,8 +112,15 @@ Status model_exit_initialization(ModelInstance *m)
         if (auv_lqg_ltr_gains(&h->augmented, design.R_c, design.R_o, &h->fw, &m->scratch.ws, why))
             return refuse(m, why);
     } else if (h->output_feedback) {
+        /* the propeller's moment at the trim the speed loop holds (the unscaled vehicle's, docs/modelling.md) */
+        double bias[AUV_N] = {0.0}, nu0 = 0.0;
+        if (v->propeller_moment_model) {
+            if (auv_trim_propeller_rate(&vehicle, design.u0, &nu0, why, sizeof why)) return refuse(m, why);
+            auv_propeller_moment_bias(&vehicle, design.u0, nu0, bias);
+        }
         AuvGating gating = {v->innovation_gate, v->max_consecutive_rejections};
-        if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating, why))
+        if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating,
+                               v->propeller_moment_model ? bias : NULL, why))
             return refuse(m, why);
     }
 
@@ -126,6 +136,17 @@ Status model_exit_initialization(ModelInstance *m)
         return Error;
     }
     if (auv_trim_propeller_rate(&vehicle, design.u0, &h->nu_trim, why, sizeof why)) return refuse(m, why);
+    /* beta_0 - K x_0 of the propeller-moment trim of the model's vehicle at the speed loop's propeller rate
+     * (linearisation.propeller_moment_trim); 0: the paper's law beta = K x_hat */
+    h->beta_offset = 0.0;
+    if (v->propeller_moment_model && h->kind != KIND_FW_LQG) {
+        double x_0[AUV_N], beta_0;
+        if (auv_propeller_moment_trim(&model_vehicle, design.u0, h->nu_trim, x_0, &beta_0, why))
+            return refuse(m, why);
+        double k_x0 = 0.0; /* float(K @ x_0) */
+        for (int i = 0; i < AUV_N; i++) k_x0 += h->K[i] * x_0[i];
+        h->beta_offset = beta_0 - k_x0;
+    }
     h->u0 = design.u0;
     h->k_p = v->k_p;
     h->k_i = v->k_i;
@@ -144,7 +165,7 @@ static int fw_step(ModelInstance *m, double h_step, double y, int valid, double 
     ModelHidden *h = &m->data.h;
     const AuvModel *a = &h->augmented;
     const AuvSampledFilter *f =
-        auv_filter_for(&m->scratch.fw_filters, a, h->fw.Q_o, h->fw.R_o, &h->f3, h_step, &m->scratch.ws, why);
+        auv_filter_for(&m->scratch.fw_filters, a, h->fw.Q_o, h->fw.R_o, &h->f3, NULL, h_step, &m->scratch.ws, why);
     if (!f) return 1;
     int n = a->n, n3 = h->f3.n;
     double prior[AUV_MAX_STATES];
@@ -206,6 +227,8 @@ Status model_do_step(ModelInstance *m, double step)
         }
         /* wing_angle: the five products summed left to right */
         beta_unsaturated = h->K[0] * x[0] + h->K[1] * x[1] + h->K[2] * x[2] + h->K[3] * x[3] + h->K[4] * x[4];
+        /* skipped at 0, so that the paper's law keeps its exact floating-point sum */
+        if (h->beta_offset != 0.0) beta_unsaturated += h->beta_offset;
     }
     v->beta_unsaturated = beta_unsaturated;
     v->beta = auv_saturate(beta_unsaturated, h->beta_max);
@@ -224,7 +247,7 @@ int model_validate_hidden(const ModelData *d)
     if ((h->kind != KIND_LQG_LTR && h->kind != KIND_FW_LQG) || (h->output_feedback != 0 && h->output_feedback != 1))
         return 0;
     double scalars[] = {h->beta_max, h->u0, h->nu_trim, h->k_p, h->k_i, h->nu_max, h->integral, h->fw_u_bar,
-                        h->fw_innovation};
+                        h->fw_innovation, h->beta_offset};
     for (size_t i = 0; i < sizeof scalars / sizeof scalars[0]; i++)
         if (!isfinite(scalars[i])) return 0;
     if (!(h->beta_max > 0.0 && h->nu_max > 0.0)) return 0;

@@ -11,7 +11,7 @@
 #include "auv_estimator.h"
 
 /* Bump when ModelHidden changes: a serialised state of another layout is refused. */
-#define MODEL_STATE_VERSION 1
+#define MODEL_STATE_VERSION 2
 
 typedef struct {
     int designed; /* exitInitializationMode succeeded */

@@ -4,7 +4,8 @@
  * vehicle (its filter weights Q_o = B B^T + G G^T, R_o, Eq. 23) and the estimator in the chosen mode;
  * each doStep predicts over the step with the applied beta held and updates with the measured
  * altitude deviation when it is a new valid sample (the gate may reject it).  One C implementation
- * with the controller's internal estimator (auv_estimator.c).
+ * with the controller's internal estimator (auv_estimator.c).  propeller_moment_model = 1: the model's
+ * rates get the propeller's pitch moment at the trim (auv_propeller_moment_bias of the unscaled vehicle).
  */
 #include <math.h>
 #include <string.h>
@@ -60,12 +61,6 @@ Status model_exit_initialization(ModelInstance *m)
                     v->mode);
         return Error;
     }
-    if (v->propeller_moment_model != 0) {
-        /* auv_cosim.estimation has the option, this build not yet */
-        model_error(m, "invalid parameter: estimator parameter propeller_moment_model=%d: the native build does not "
-                       "have the propeller-moment estimator model yet (only 0)", (int)v->propeller_moment_model);
-        return Error;
-    }
     AuvVehicle vehicle, model_vehicle;
     AUV_VEHICLE_FROM_VARIABLES(&vehicle, v);
     AuvDesignParams design = {v->u0, v->R_c, v->R_o, v->A_d, v->G_d, v->hydro_scale};
@@ -73,8 +68,21 @@ Status model_exit_initialization(ModelInstance *m)
     AuvGains gains;
     if (auv_lqg_ltr_design(&vehicle, &design, &model_vehicle, &model, &gains, &m->scratch.ws, why))
         return refuse(m, why);
+    /* EstimatorModelParams.validate, after the design as in make_estimator */
+    if (v->propeller_moment_model != 0 && v->propeller_moment_model != 1) {
+        model_error(m, "invalid parameter: parameter propeller_moment_model=%d must be 0 (the paper's estimator "
+                       "model) or 1 (with the propeller's pitch moment)", (int)v->propeller_moment_model);
+        return Error;
+    }
+    /* the propeller's moment at the trim the speed loop holds: the unscaled vehicle's (docs/modelling.md) */
+    double bias[AUV_N] = {0.0}, nu0 = 0.0;
+    if (v->propeller_moment_model) {
+        if (auv_trim_propeller_rate(&vehicle, design.u0, &nu0, why, sizeof why)) return refuse(m, why);
+        auv_propeller_moment_bias(&vehicle, design.u0, nu0, bias);
+    }
     AuvGating gating = {v->innovation_gate, v->max_consecutive_rejections};
-    if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating, why))
+    if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating,
+                           v->propeller_moment_model ? bias : NULL, why))
         return refuse(m, why);
     h->designed = 1;
     set_outputs(m);
