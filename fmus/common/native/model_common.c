@@ -18,6 +18,30 @@ static const VariableInfo variable_table[] = {MODEL_VARIABLES(VARIABLE_INFO)};
 
 #define VARIABLE_COUNT (sizeof variable_table / sizeof variable_table[0])
 
+/* The Float64 inputs alone (offset, name), which model_step_checked checks at every step: walking the
+ * whole table for them (a hundred parameters) was a tenth of a native step.  Expanded from the same
+ * table: a row becomes an entry only for causality Input and type Float64. */
+typedef struct {
+    size_t offset;
+    const char *name;
+} InputInfo;
+
+#define INPUT_ROW(name, vr, type, causality, variability, start) INPUT_ROW_##causality##_##type(name)
+#define INPUT_ROW_Input_Float64(name) {offsetof(ModelVariables, name), #name},
+#define INPUT_ROW_Input_Int32(name)
+#define INPUT_ROW_Input_String(name)
+#define INPUT_ROW_Parameter_Float64(name)
+#define INPUT_ROW_Parameter_Int32(name)
+#define INPUT_ROW_Parameter_String(name)
+#define INPUT_ROW_Output_Float64(name)
+#define INPUT_ROW_Output_Int32(name)
+#define INPUT_ROW_Output_String(name)
+#define INPUT_ROW_Local_Float64(name)
+#define INPUT_ROW_Local_Int32(name)
+#define INPUT_ROW_Local_String(name)
+
+static const InputInfo float64_inputs[] = {MODEL_VARIABLES(INPUT_ROW){0, NULL}}; /* NULL-named end */
+
 const char *const model_identifier = MODEL_IDENTIFIER;
 const char *const model_instantiation_token = INSTANTIATION_TOKEN;
 
@@ -342,14 +366,11 @@ Status model_step_checked(ModelInstance *m, double current_communication_point, 
                     DO_STEP_NAME(m), h, current_communication_point);
         return Error;
     }
-    for (size_t i = 0; i < VARIABLE_COUNT; i++) {
-        const VariableInfo *info = &variable_table[i];
-        if (info->causality == CausalityInput && info->type == TypeFloat64) {
-            double value = *(const double *)field(m, info);
-            if (!isfinite(value)) {
-                model_error(m, "input %s=%g is not a finite number", info->name, value);
-                return Error;
-            }
+    for (const InputInfo *input = float64_inputs; input->name; input++) {
+        double value = *(const double *)((const char *)&m->data.v + input->offset);
+        if (!isfinite(value)) {
+            model_error(m, "input %s=%g is not a finite number", input->name, value);
+            return Error;
         }
     }
     Status status = model_do_step(m, h);
