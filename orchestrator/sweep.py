@@ -750,7 +750,7 @@ def compiled_fmus_only(spec: RunSpec) -> bool:
     for a monolithic run, and for an SSP that cannot be read (its runs report why)."""
     if spec.monolithic:
         return False
-    from .master import read_ssd
+    from .master import is_python_fmu, read_ssd
     from .ssp_files import reported_as
 
     try:
@@ -761,7 +761,7 @@ def compiled_fmus_only(spec: RunSpec) -> bool:
             descriptions = [extracted.get(system.fmu_path(c))[0] for c in system.components]
     except Exception:  # noqa: BLE001 - a broken SSP shows up in the runs' rows, with their errors
         return False
-    return all(not (md.generationTool or "").startswith("PythonFMU") for md in descriptions)
+    return not any(is_python_fmu(md) for md in descriptions)
 
 
 def run_batch(specs: list[RunSpec]) -> list[dict]:

@@ -130,6 +130,27 @@ void auv_propeller_moment_bias(const AuvVehicle *p, double u0, double nu, double
     b[1] = zm[1];
 }
 
+int auv_check_propeller_moment_model(int propeller_moment_model, char *why)
+{
+    if (propeller_moment_model == 0 || propeller_moment_model == 1) return 0;
+    snprintf(why, AUV_WHY, "parameter propeller_moment_model=%d must be 0 (the paper's estimator model) or 1 "
+                           "(with the propeller's pitch moment)", propeller_moment_model);
+    return 1;
+}
+
+int auv_estimator_model_bias(const AuvVehicle *p, double u0, int propeller_moment_model, double b[AUV_N], int *use,
+                             char *why)
+{
+    *use = 0;
+    if (auv_check_propeller_moment_model(propeller_moment_model, why)) return 1;
+    if (!propeller_moment_model) return 0;
+    double nu0;
+    if (auv_trim_propeller_rate(p, u0, &nu0, why, AUV_WHY)) return 1;
+    auv_propeller_moment_bias(p, u0, nu0, b);
+    *use = 1;
+    return 0;
+}
+
 int auv_lqg_ltr_gains(const AuvModel *model, double R_c, double R_o, AuvGains *out, LaWorkspace *ws, char *why)
 {
     if (!(isfinite(R_c) && R_c > 0.0))

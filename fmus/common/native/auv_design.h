@@ -124,6 +124,16 @@ void auv_augmented_model(const AuvModel *model, const AuvFilter *f1, const AuvFi
  * elsewhere (and all zero when the vehicle's propeller_pitch_moment is 0). */
 void auv_propeller_moment_bias(const AuvVehicle *p, double u0, double nu, double b[AUV_N]);
 
+/* EstimatorModelParams.validate: 0 for propeller_moment_model 0 or 1, else 1 with the reason in why. */
+int auv_check_propeller_moment_model(int propeller_moment_model, char *why);
+
+/* The estimator model's propeller bias of an FMU's parameters (make_estimator, Controller): 0 if
+ * propeller_moment_model is 0 (b untouched, *use = 0), else b = auv_propeller_moment_bias of the unscaled
+ * vehicle p at the surge trim of u0 and *use = 1; 1 with the reason in why for a value other than 0 or 1
+ * (EstimatorModelParams.validate) or a trim that cannot be found. */
+int auv_estimator_model_bias(const AuvVehicle *p, double u0, int propeller_moment_model, double b[AUV_N], int *use,
+                             char *why);
+
 /* sampled_filter at step h (s): Van Loan Phi and Q_d, ZOH Gamma, R_d = R_o / h, the DARE's P_prior,
  * S and the current-estimator gain L; for f3 != NULL, e^{A3 h} and its ZOH input vector; for bias != NULL
  * (model->n entries), Gamma_b = int_0^h e^{A s} ds bias (StateEstimator._bias_step). */

@@ -68,21 +68,15 @@ Status model_exit_initialization(ModelInstance *m)
     AuvGains gains;
     if (auv_lqg_ltr_design(&vehicle, &design, &model_vehicle, &model, &gains, &m->scratch.ws, why))
         return refuse(m, why);
-    /* EstimatorModelParams.validate, after the design as in make_estimator */
-    if (v->propeller_moment_model != 0 && v->propeller_moment_model != 1) {
-        model_error(m, "invalid parameter: parameter propeller_moment_model=%d must be 0 (the paper's estimator "
-                       "model) or 1 (with the propeller's pitch moment)", (int)v->propeller_moment_model);
-        return Error;
-    }
-    /* the propeller's moment at the trim the speed loop holds: the unscaled vehicle's (docs/modelling.md) */
-    double bias[AUV_N] = {0.0}, nu0 = 0.0;
-    if (v->propeller_moment_model) {
-        if (auv_trim_propeller_rate(&vehicle, design.u0, &nu0, why, sizeof why)) return refuse(m, why);
-        auv_propeller_moment_bias(&vehicle, design.u0, nu0, bias);
-    }
+    /* after the design, as in make_estimator; the propeller's moment at the trim the speed loop holds: the
+     * unscaled vehicle's (docs/modelling.md) */
+    double bias[AUV_N] = {0.0};
+    int use_bias;
+    if (auv_estimator_model_bias(&vehicle, design.u0, (int)v->propeller_moment_model, bias, &use_bias, why))
+        return refuse(m, why);
     AuvGating gating = {v->innovation_gate, v->max_consecutive_rejections};
     if (auv_estimator_init(&h->estimator, &model_vehicle, &model, gains.Q_o, design.R_o, mode, &gating,
-                           v->propeller_moment_model ? bias : NULL, why))
+                           use_bias ? bias : NULL, why))
         return refuse(m, why);
     h->designed = 1;
     set_outputs(m);
